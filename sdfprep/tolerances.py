@@ -1,0 +1,62 @@
+"""Every numeric tolerance and reference parameter of sdfprep, in one place.
+
+Units are stated per constant. "Normalised" means the per-sample frame in which hand and
+object together fit in the unit sphere (see :func:`sdfprep.joint_normalisation`).
+"""
+
+from __future__ import annotations
+
+import math
+
+# ---------------------------------------------------------------- sign convention
+#: sdfprep stores signed distances NEGATIVE INSIDE, positive outside (DeepSDF, AlignSDF).
+#: trimesh's ``proximity.signed_distance`` uses the opposite convention.
+SIGN_CONVENTION = "negative_inside"
+
+# ---------------------------------------------------------------- mesh topology
+#: Triangles whose area is below this fraction of (bounding-box diagonal)^2 count as
+#: degenerate: they have no reliable normal and are ignored by orientation tests.
+DEGENERATE_AREA_REL = 1e-14
+
+# ---------------------------------------------------------------- signing
+#: Inside means generalised winding number > this value (closed meshes: an integer >= 1).
+WINDING_INSIDE_THRESHOLD = 0.5
+#: Fast (approximate) winding numbers within this margin of the threshold are recomputed
+#: exactly (sum of solid angles), so open meshes get exact signs where it matters.
+FAST_WINDING_EXACT_MARGIN = 0.25
+#: Rays cast per point for the signed-crossing winding number on closed meshes; the
+#: median of the per-ray winding numbers is used, so one ray grazing an edge cannot flip it.
+WINDING_RAYS = 3
+#: Points queried per batch: bounds memory of the signing engine (~ 200 B per point).
+POINT_BATCH = 65_536
+
+# ---------------------------------------------------------------- sampling (AlignSDF / DeepSDF)
+#: Points per mesh (hand or object); a sample has two meshes, so 40,000 points.
+POINTS_PER_MESH = 20_000
+#: Area-weighted surface points per mesh; each is perturbed twice (two noise levels).
+SURFACE_POINTS_PER_MESH = 9_400
+#: Uniform points per mesh in the cube [-1, 1]^3 (normalised units).
+UNIFORM_POINTS_PER_MESH = POINTS_PER_MESH - 2 * SURFACE_POINTS_PER_MESH  # 1,200
+#: Gaussian noise variances of the two perturbations (normalised units squared).
+NOISE_VARIANCES = (0.005, 0.0005)
+NOISE_SIGMAS = tuple(math.sqrt(v) for v in NOISE_VARIANCES)  # 0.0707, 0.02236
+#: Half-width of the uniform cube (normalised units).
+UNIFORM_CUBE_HALF = 1.0
+#: Joint normalisation buffer: radius = max vertex distance from the box centre x 1.03.
+NORMALISATION_BUFFER = 1.03
+
+# ---------------------------------------------------------------- double-sided test
+DOUBLE_SIDED_VIEWS = 100
+DOUBLE_SIDED_RESOLUTION = 400
+#: Camera distance from the centre, in units of the normalised radius (reference: 1.1).
+DOUBLE_SIDED_CAMERA_DISTANCE = 1.1
+#: Hits with |cos(normal, ray)| below this are grazing and not counted (reference shader).
+DOUBLE_SIDED_GRAZING_COS = 1e-3
+#: Reject when wrong observations / observations exceeds this (AlignSDF: 0.02).
+DOUBLE_SIDED_MAX_WRONG_OBS = 0.02
+#: Reject when bad triangles / triangles exceeds this (AlignSDF: 0.05; DeepSDF 0.03).
+DOUBLE_SIDED_MAX_BAD_TRI = 0.05
+
+# ---------------------------------------------------------------- contact
+#: A DexYCB frame is "in contact" when hand and object are at most this far apart (metres).
+CONTACT_THRESHOLD_M = 0.005
