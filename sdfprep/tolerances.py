@@ -52,6 +52,9 @@ DOUBLE_SIDED_RESOLUTION = 400
 DOUBLE_SIDED_CAMERA_DISTANCE = 1.1
 #: Hits with |cos(normal, ray)| below this are grazing and not counted (reference shader).
 DOUBLE_SIDED_GRAZING_COS = 1e-3
+#: Hits closer than this to a triangle edge (normalised units) observe the edge, not a side,
+#: and are not counted (float32 rays grazing a silhouette edge may report the back face).
+DOUBLE_SIDED_EDGE_EPS = 2e-6
 #: Reject when wrong observations / observations exceeds this (AlignSDF: 0.02).
 DOUBLE_SIDED_MAX_WRONG_OBS = 0.02
 #: Reject when bad triangles / triangles exceeds this (AlignSDF: 0.05; DeepSDF 0.03).

@@ -1,0 +1,191 @@
+"""Exact point-to-triangle distances.
+
+open3d's ``RaycastingScene`` (Embree's BVH, float32) finds each point's closest triangle; the
+distance to that triangle is then recomputed in float64 here, so the value returned is the
+exact Euclidean point-to-triangle distance up to float64 round-off, not a float32 one. The
+BVH works in a frame centred on the mesh, which keeps float32 coordinates small when a mesh
+sits far from the origin (a camera frame in metres).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._optional import require
+from ..threads import default_threads
+
+
+def closest_point_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Closest point on each triangle to each point (pairwise, vectorised, float64).
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+    tri : (N, 3, 3) float64
+        Triangle ``i``'s three corners, same frame and unit as ``points``.
+
+    Returns
+    -------
+    (N, 3) float64
+        Closest points; degenerate triangles (zero area) are handled as segments/points.
+
+    Notes
+    -----
+    Region classification by barycentric tests (Ericson, *Real-Time Collision Detection*,
+    5.1.5), evaluated for all points at once with masks.
+    """
+    p = np.asarray(points, np.float64)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+
+    out = np.empty_like(p)
+    done = np.zeros(len(p), bool)
+
+    def assign(mask, value):
+        m = mask & ~done
+        if m.any():
+            out[m] = value[m] if value.ndim == 2 else value
+            done[m] = True
+        return m
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # vertex regions
+        assign((d1 <= 0) & (d2 <= 0), a)
+        assign((d3 >= 0) & (d4 <= d3), b)
+        assign((d6 >= 0) & (d5 <= d6), c)
+        # edge regions
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        t = np.where(m, d1 / (d1 - d3), 0.0)
+        assign(m, a + t[:, None] * ab)
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        t = np.where(m, d2 / (d2 - d6), 0.0)
+        assign(m, a + t[:, None] * ac)
+        m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+        t = np.where(m, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+        assign(m, b + t[:, None] * (c - b))
+        # face interior
+        denom = va + vb + vc
+        rest = ~done
+        if rest.any():
+            inv = 1.0 / denom[rest]
+            v_ = (vb[rest] * inv)[:, None]
+            w_ = (vc[rest] * inv)[:, None]
+            out[rest] = a[rest] + ab[rest] * v_ + ac[rest] * w_
+    # Degenerate triangles can leave NaN (0/0); fall back to the nearest corner for those.
+    bad = ~np.isfinite(out).all(axis=1)
+    if bad.any():
+        corners = tri[bad]
+        dist = np.linalg.norm(corners - p[bad][:, None, :], axis=2)
+        out[bad] = corners[np.arange(bad.sum()), dist.argmin(axis=1)]
+    return out
+
+
+class TriangleScene:
+    """A mesh's BVH for closest-point and ray queries (wraps open3d ``RaycastingScene``).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        A mesh already checked by :func:`sdfprep.geometry.mesh.as_mesh_arrays`.
+
+    Notes
+    -----
+    The scene stores the mesh shifted by ``-origin`` (the bounding-box centre) in float32;
+    every query shifts its inputs the same way. Results are in the caller's frame.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        o3d = require("open3d")
+        self.vertices = vertices
+        self.faces = faces
+        self.origin = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(
+            o3d.core.Tensor(np.ascontiguousarray(vertices - self.origin, np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(faces, np.uint32)),
+        )
+        self._o3c = o3d.core
+
+    def _threads(self, threads: int | None) -> int:
+        return default_threads() if threads is None else int(threads)
+
+    def closest_triangle(self, points: np.ndarray, threads: int | None = None) -> np.ndarray:
+        """Index of the closest triangle to each point, (N,) int64 (float32 BVH search)."""
+        q = self._o3c.Tensor(np.ascontiguousarray(points - self.origin, np.float32))
+        ans = self._scene.compute_closest_points(q, nthreads=self._threads(threads))
+        return ans["primitive_ids"].numpy().astype(np.int64)
+
+    def distance(
+        self, points: np.ndarray, threads: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact unsigned distance from each point to the mesh.
+
+        Returns
+        -------
+        distance : (N,) float64
+            Euclidean point-to-triangle distance, float64, in the mesh's unit.
+        triangle : (N,) int64
+            Index of the closest triangle.
+        closest : (N, 3) float64
+            The closest point on that triangle.
+        """
+        tri_id = self.closest_triangle(points, threads)
+        tri = self.vertices[self.faces[tri_id]]
+        closest = closest_point_on_triangles(points, tri)
+        dist = np.linalg.norm(points - closest, axis=1)
+        return dist, tri_id, closest
+
+    def list_intersections(
+        self, origins: np.ndarray, directions: np.ndarray, threads: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every intersection of each ray (origin + t * direction, t > 0) with the mesh.
+
+        Returns
+        -------
+        ray_ids : (H,) int64
+            Which ray each hit belongs to.
+        triangle : (H,) int64
+            Which triangle it hit.
+        """
+        rays = np.empty((len(origins), 6), np.float32)
+        rays[:, :3] = origins - self.origin
+        rays[:, 3:] = directions
+        ans = self._scene.list_intersections(
+            self._o3c.Tensor(rays), nthreads=self._threads(threads)
+        )
+        return (
+            ans["ray_ids"].numpy().astype(np.int64),
+            ans["primitive_ids"].numpy().astype(np.int64),
+        )
+
+    def first_hits(
+        self, origins: np.ndarray, directions: np.ndarray, threads: int | None = None,
+        with_uv: bool = False,
+    ):
+        """Triangle hit first by each ray, (N,) int64, -1 where the ray misses.
+
+        With ``with_uv`` also the hit's barycentric coordinates u, v ((N,) float32 each).
+        """
+        rays = np.empty((len(origins), 6), np.float32)
+        rays[:, :3] = origins - self.origin
+        rays[:, 3:] = directions
+        ans = self._scene.cast_rays(self._o3c.Tensor(rays), nthreads=self._threads(threads))
+        ids = ans["primitive_ids"].numpy().astype(np.int64)
+        ids[ids == 4294967295] = -1  # open3d's INVALID_ID
+        if with_uv:
+            uv = ans["primitive_uvs"].numpy()
+            return ids, uv[:, 0], uv[:, 1]
+        return ids

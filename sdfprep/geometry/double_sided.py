@@ -1,0 +1,343 @@
+"""The double-sided (non-watertight) mesh test, by ray casting instead of OpenGL rendering.
+
+The reference sampler (DeepSDF / AlignSDF ``PreprocessMesh``) renders the mesh from 100 views
+and flags a triangle as *bad* when it is seen from both of its sides: such a triangle bounds no
+solid (an open sheet, a zero-thickness wall), so no sign is defined next to it. sdfprep casts
+the same pixels as orthographic rays on the CPU:
+
+* the mesh is normalised on its own (bounding-box centre, radius = max vertex distance x 1.03),
+  so the result depends only on the mesh and is cached by its content hash: an object model
+  shared by thousands of samples is tested once;
+* ``views`` directions on a Fibonacci sphere; from each, a ``resolution`` x ``resolution``
+  grid of parallel rays covering [-1, 1]^2 starts at distance 1.1 from the centre;
+* the first triangle each ray hits is observed from the side its ray comes from; hits whose
+  |cos(normal, ray)| < 1e-3 are grazing and not counted (the reference shader discards them);
+* per observation, in view order: the first observation of a triangle stores its side; a
+  later observation from the other side marks it bad; every observation of a bad triangle,
+  from then on, is a *wrong observation*;
+* a hit within 2e-6 (normalised units) of a triangle edge is not counted: at a silhouette a
+  float32 ray can report the back-facing neighbour of the edge it grazes, and one such
+  observation would condemn a large triangle (a closed box failed the test without this);
+* reject when wrong / all observations > 0.02 or bad / all triangles > 0.05 (AlignSDF).
+
+Differences from the reference, by design: normalisation per mesh rather than joint with the
+hand (needed for caching; the ratios are resolution-independent to first order), and a grazing
+hit hides nothing behind it (the reference's discarded fragment would reveal the surface behind).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._optional import require
+from ..errors import ConfigError
+from ..tolerances import (
+    DOUBLE_SIDED_CAMERA_DISTANCE,
+    DOUBLE_SIDED_EDGE_EPS,
+    DOUBLE_SIDED_GRAZING_COS,
+    DOUBLE_SIDED_MAX_BAD_TRI,
+    DOUBLE_SIDED_MAX_WRONG_OBS,
+    DOUBLE_SIDED_RESOLUTION,
+    DOUBLE_SIDED_VIEWS,
+    NORMALISATION_BUFFER,
+)
+from .mesh import as_mesh_arrays, face_cross, mesh_hash
+
+log = logging.getLogger(__name__)
+
+#: Bump when the algorithm changes in a way that changes results (invalidates caches).
+DOUBLE_SIDED_ALGORITHM_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DoubleSidedConfig:
+    """Parameters of the double-sided test (defaults: the AlignSDF reference)."""
+
+    views: int = DOUBLE_SIDED_VIEWS
+    resolution: int = DOUBLE_SIDED_RESOLUTION
+    max_wrong_obs_ratio: float = DOUBLE_SIDED_MAX_WRONG_OBS
+    max_bad_tri_ratio: float = DOUBLE_SIDED_MAX_BAD_TRI
+    backend: str = "auto"  # "embree" (embreex), "open3d", or "auto" (embree if importable)
+
+    def __post_init__(self):
+        if self.views < 1:
+            raise ConfigError(f"double-sided views must be >= 1, got {self.views}")
+        if self.resolution < 2:
+            raise ConfigError(f"double-sided resolution must be >= 2, got {self.resolution}")
+        for name in ("max_wrong_obs_ratio", "max_bad_tri_ratio"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.backend not in ("auto", "embree", "open3d"):
+            raise ConfigError(f"double-sided backend must be auto|embree|open3d, got {self.backend!r}")
+
+    def cache_key(self) -> dict:
+        """The parameters that change the observation counts (thresholds do not)."""
+        return {"views": self.views, "resolution": self.resolution,
+                "algorithm": DOUBLE_SIDED_ALGORITHM_VERSION}
+
+
+@dataclass(frozen=True)
+class DoubleSidedResult:
+    """Outcome of the double-sided test for one mesh.
+
+    Attributes
+    ----------
+    observations : int
+        Ray hits counted (non-grazing first hits over all views).
+    wrong_observations : int
+        Observations of triangles after they were seen from both sides.
+    bad_triangles, triangles : int
+        Triangles seen from both sides; all triangles of the mesh.
+    wrong_obs_ratio, bad_tri_ratio : float
+        The two ratios the thresholds apply to.
+    rejected : bool
+        Whether either ratio exceeds its threshold.
+    mesh_hash : str
+        Content hash of the tested mesh (cache key).
+    """
+
+    observations: int
+    wrong_observations: int
+    bad_triangles: int
+    triangles: int
+    wrong_obs_ratio: float
+    bad_tri_ratio: float
+    rejected: bool
+    mesh_hash: str
+
+    @property
+    def reason(self) -> str:
+        """Human-readable verdict with both ratios."""
+        verdict = "rejected" if self.rejected else "accepted"
+        return (
+            f"double-sided test {verdict}: wrong observations {self.wrong_obs_ratio:.4f}, "
+            f"bad triangles {self.bad_tri_ratio:.4f}"
+        )
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) float64 unit vectors spread evenly on the sphere (golden-angle spiral)."""
+    i = np.arange(n, dtype=np.float64) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def _image_basis(forward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.array([0.0, 0.0, 1.0]) if abs(forward[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(forward, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(forward, e1)
+
+
+class _EmbreeCaster:
+    def __init__(self, vertices, faces):
+        rtcore_scene = require("embreex.rtcore_scene")
+        mesh_construction = require("embreex.mesh_construction")
+        self.scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(
+            scene=self.scene,
+            vertices=np.ascontiguousarray(vertices, np.float32),
+            indices=np.ascontiguousarray(faces, np.int32),
+        )
+
+    def first_hits(self, origins, directions):
+        """(triangle (N,) int64 with -1 for a miss, barycentric u, v (N,) float32)."""
+        out = self.scene.run(origins, directions, output=1)
+        return np.asarray(out["primID"], np.int64), out["u"], out["v"]
+
+
+class _Open3dCaster:
+    def __init__(self, vertices, faces):
+        from .distance import TriangleScene
+
+        self.scene = TriangleScene(vertices, faces)
+
+    def first_hits(self, origins, directions):
+        return self.scene.first_hits(origins, directions, with_uv=True)
+
+
+def _make_caster(backend: str, vertices, faces):
+    if backend == "open3d":
+        return _Open3dCaster(vertices, faces)
+    if backend == "embree":
+        return _EmbreeCaster(vertices, faces)
+    try:
+        return _EmbreeCaster(vertices, faces)
+    except Exception as exc:  # embreex missing or unusable: open3d casts the same rays
+        log.debug("embreex unavailable (%s); double-sided test uses open3d", exc)
+        return _Open3dCaster(vertices, faces)
+
+
+def double_sided_test(vertices, faces, config: DoubleSidedConfig | None = None,
+                      name: str = "mesh") -> DoubleSidedResult:
+    """Run the double-sided test on one mesh (no cache; see :class:`DoubleSidedCache`).
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like of float
+        Any frame and unit (the mesh is normalised internally).
+    faces : (F, 3) array_like of int
+    config : DoubleSidedConfig, optional
+    name : str
+        For error messages.
+
+    Returns
+    -------
+    DoubleSidedResult
+    """
+    config = config or DoubleSidedConfig()
+    v, f = as_mesh_arrays(vertices, faces, name)
+    digest = mesh_hash(v, f)
+    obs, wrong, bad = _observe(v, f, config)
+    return _verdict(obs, wrong, bad, len(f), config, digest)
+
+
+def _verdict(obs, wrong, bad, n_tri, config, digest) -> DoubleSidedResult:
+    wrong_ratio = wrong / obs if obs else 1.0  # a mesh nobody can see is not usable
+    bad_ratio = bad / n_tri
+    return DoubleSidedResult(
+        observations=int(obs),
+        wrong_observations=int(wrong),
+        bad_triangles=int(bad),
+        triangles=int(n_tri),
+        wrong_obs_ratio=float(wrong_ratio),
+        bad_tri_ratio=float(bad_ratio),
+        rejected=bool(wrong_ratio > config.max_wrong_obs_ratio
+                      or bad_ratio > config.max_bad_tri_ratio),
+        mesh_hash=digest,
+    )
+
+
+def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[int, int, int]:
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    radius = float(np.linalg.norm(v - centre, axis=1).max()) * NORMALISATION_BUFFER
+    vn = (v - centre) / radius
+    normals = face_cross(vn, f)
+    norm = np.linalg.norm(normals, axis=1)
+    unit = np.divide(normals, norm[:, None], out=np.zeros_like(normals), where=norm[:, None] > 0)
+
+    # Barycentric margin equal to DOUBLE_SIDED_EDGE_EPS normalised units from each edge.
+    edge_len = np.linalg.norm(vn[f[:, [1, 2, 0]]] - vn[f], axis=2).max(axis=1)
+    min_height = np.divide(norm, edge_len, out=np.zeros_like(norm), where=edge_len > 0)
+    edge_eps = np.divide(DOUBLE_SIDED_EDGE_EPS, min_height, out=np.full_like(norm, np.inf),
+                         where=min_height > 0)
+    caster = _make_caster(config.backend, vn, f)
+    n_tri = len(f)
+    res = config.resolution
+    pix = (np.arange(res, dtype=np.float64) + 0.5) / res * 2.0 - 1.0
+
+    first_side = np.zeros(n_tri, np.int8)  # 0 unseen, +1 front (normal to camera), -1 back
+    bad = np.zeros(n_tri, bool)
+    total = 0
+    wrong = 0
+    for view in fibonacci_sphere(config.views):
+        direction = -view  # rays travel from the camera towards the centre
+        e1, e2 = _image_basis(direction)
+        # Only the pixels inside the mesh's projected bounding rectangle can hit it.
+        pu, pv = vn @ e1, vn @ e2
+        cols = _pixel_range(pu.min(), pu.max(), res)
+        rows = _pixel_range(pv.min(), pv.max(), res)
+        if cols is None or rows is None:
+            continue
+        gx, gy = np.meshgrid(pix[cols[0]:cols[1]], pix[rows[0]:rows[1]])
+        origins = np.empty((gx.size, 3), np.float32)
+        origins[:] = view * DOUBLE_SIDED_CAMERA_DISTANCE
+        origins += gx.reshape(-1, 1).astype(np.float32) * e1.astype(np.float32)
+        origins += gy.reshape(-1, 1).astype(np.float32) * e2.astype(np.float32)
+        # Contiguous copies: the native casters read raw buffers.
+        directions = np.empty_like(origins)
+        directions[:] = direction
+        hits, bu, bv = caster.first_hits(origins, directions)
+        hit = hits >= 0
+        hits, bu, bv = hits[hit], bu[hit], bv[hit]
+        cos = unit @ direction  # per triangle, constant within an orthographic view
+        # A hit on (within float32 error of) an edge observes the edge, not a side: at a
+        # silhouette the ray may report the back-facing neighbour. Such hits are not counted.
+        on_edge = np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) < edge_eps[hits]
+        hits = hits[(np.abs(cos[hits]) >= DOUBLE_SIDED_GRAZING_COS) & ~on_edge]
+        counts = np.bincount(hits, minlength=n_tri)
+        seen = counts > 0
+        side = np.where(cos < 0, 1, -1).astype(np.int8)  # front when the normal faces the camera
+        new = seen & (first_side == 0)
+        first_side[new] = side[new]
+        bad |= seen & ~new & (side != first_side)
+        total += int(counts.sum())
+        wrong += int(counts[bad].sum())
+    return total, wrong, int(bad.sum())
+
+
+def _pixel_range(lo: float, hi: float, res: int):
+    """Half-open range of pixel indices whose centres may fall in [lo, hi] (one pixel margin)."""
+    first = max(0, int(np.floor((lo + 1.0) * res / 2.0)) - 1)
+    last = min(res, int(np.ceil((hi + 1.0) * res / 2.0)) + 1)
+    return (first, last) if first < last else None
+
+
+class DoubleSidedCache:
+    """Double-sided results keyed by mesh content, in memory and optionally on disk.
+
+    Parameters
+    ----------
+    directory : path, optional
+        Where to keep one small JSON file per (mesh hash, parameters). Safe to share between
+        processes: files are written to a temporary name and renamed atomically.
+    config : DoubleSidedConfig, optional
+    """
+
+    def __init__(self, directory: str | os.PathLike | None = None,
+                 config: DoubleSidedConfig | None = None):
+        self.config = config or DoubleSidedConfig()
+        self.directory = Path(directory) if directory is not None else None
+        if self.directory is not None:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        self._memory: dict[str, DoubleSidedResult] = {}
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def _key(self, digest: str) -> str:
+        k = self.config.cache_key()
+        return f"{digest}-v{k['views']}-r{k['resolution']}-a{k['algorithm']}"
+
+    def test(self, vertices, faces, name: str = "mesh") -> DoubleSidedResult:
+        """The mesh's result, computed at most once per content and parameters."""
+        v, f = as_mesh_arrays(vertices, faces, name)
+        digest = mesh_hash(v, f)
+        key = self._key(digest)
+        with self._lock:
+            hit = self._memory.get(key)
+        if hit is None and self.directory is not None:
+            path = self.directory / f"{key}.json"
+            if path.exists():
+                try:
+                    counts = json.loads(path.read_text())
+                    hit = _verdict(counts["observations"], counts["wrong_observations"],
+                                   counts["bad_triangles"], counts["triangles"],
+                                   self.config, digest)
+                except (ValueError, KeyError, OSError) as exc:
+                    log.warning("ignoring unreadable double-sided cache file %s: %s", path, exc)
+        if hit is not None:
+            self.hits += 1
+            with self._lock:
+                self._memory[key] = hit
+            return hit
+        self.misses += 1
+        obs, wrong, bad = _observe(v, f, self.config)
+        result = _verdict(obs, wrong, bad, len(f), self.config, digest)
+        with self._lock:
+            self._memory[key] = result
+        if self.directory is not None:
+            path = self.directory / f"{key}.json"
+            tmp = path.with_suffix(f".json.tmp{os.getpid()}")
+            tmp.write_text(json.dumps(asdict(result)))
+            os.replace(tmp, path)
+        return result

@@ -1,0 +1,220 @@
+"""Mesh validation and topology: what kind of surface a triangle mesh is.
+
+The signing method is chosen from the topology computed here (see :mod:`sdfprep.geometry.signed`),
+so this module answers exactly one question per mesh: is it a closed, consistently oriented
+surface (every edge shared by exactly two triangles that traverse it in opposite directions)?
+Only then is its winding number an integer that a ray's signed crossing count computes exactly.
+
+Topology is computed on a copy whose bit-identical vertex positions are merged: real object models
+(YCB ``textured_simple.obj`` loaded without processing, ShapeNet OBJs) duplicate vertices along
+texture seams, which makes a geometrically closed surface look open.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MeshError
+from ..tolerances import DEGENERATE_AREA_REL
+
+log = logging.getLogger(__name__)
+
+
+def as_mesh_arrays(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
+    """Check a triangle mesh and return it as contiguous float64 vertices and int64 faces.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like of float
+        Vertex positions (any frame, any unit; sdfprep uses metres).
+    faces : (F, 3) array_like of int
+        Triangle vertex indices, 0-based. Any integer dtype (uint32 MANO faces, int16
+        ObMan faces are widened here, never narrowed).
+    name : str
+        Used in error messages ("hand", "object 02876657/1a7ba1f4...").
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+
+    Raises
+    ------
+    MeshError
+        Empty mesh, wrong shapes, NaN/inf vertices, face indices out of range, or a mesh
+        whose triangles all have zero area.
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f_in = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"{name}: vertices must have shape (V, 3), got {v.shape}")
+    if f_in.ndim != 2 or f_in.shape[1] != 3:
+        raise MeshError(f"{name}: faces must have shape (F, 3), got {f_in.shape}")
+    if len(v) == 0 or len(f_in) == 0:
+        raise MeshError(f"{name}: empty mesh ({len(v)} vertices, {len(f_in)} faces)")
+    if not np.issubdtype(f_in.dtype, np.integer):
+        raise MeshError(f"{name}: faces must be integers, got dtype {f_in.dtype}")
+    f = np.ascontiguousarray(f_in, dtype=np.int64)
+    if not np.isfinite(v).all():
+        bad = int((~np.isfinite(v).all(axis=1)).sum())
+        raise MeshError(f"{name}: {bad} vertices are NaN or infinite")
+    lo, hi = int(f.min()), int(f.max())
+    if lo < 0 or hi >= len(v):
+        raise MeshError(
+            f"{name}: face indices span [{lo}, {hi}] but there are {len(v)} vertices"
+        )
+    areas = triangle_areas(v, f)
+    diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    if diag == 0.0 or not (areas > DEGENERATE_AREA_REL * diag * diag).any():
+        raise MeshError(f"{name}: degenerate mesh (all {len(f)} triangles have zero area)")
+    return v, f
+
+
+def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Areas of the triangles, (F,) float64, in the square of the vertices' unit."""
+    return 0.5 * np.linalg.norm(face_cross(vertices, faces), axis=1)
+
+
+def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) float64 cross products (b - a) x (c - a): twice the area times the unit normal.
+
+    The direction follows the right-hand rule on the face's vertex order, so for an outward
+    oriented closed mesh it points outside.
+    """
+    a = vertices[faces[:, 0]]
+    return np.cross(vertices[faces[:, 1]] - a, vertices[faces[:, 2]] - a)
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Signed enclosed volume (divergence theorem); positive for an outward-oriented closed mesh.
+
+    Computed relative to the bounding-box centre to limit round-off. Meaningful only for
+    closed meshes; for open ones it is the volume of the cone over the surface.
+    """
+    c = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    v = vertices - c
+    a, b, d = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)
+
+
+@dataclass(frozen=True)
+class MeshTopology:
+    """Topological summary of a triangle mesh (after merging bit-identical vertices).
+
+    Attributes
+    ----------
+    n_vertices, n_faces : int
+        Of the merged mesh (degenerate faces with a repeated vertex dropped).
+    boundary_edges : int
+        Undirected edges used by exactly one face.
+    nonmanifold_edges : int
+        Undirected edges used by three or more faces.
+    misoriented_edges : int
+        Interior edges whose two faces traverse them in the same direction.
+    components : int
+        Edge-connected components.
+    volume : float
+        Signed volume (see :func:`signed_volume`), in the vertices' unit cubed.
+    """
+
+    n_vertices: int
+    n_faces: int
+    boundary_edges: int
+    nonmanifold_edges: int
+    misoriented_edges: int
+    components: int
+    volume: float
+
+    @property
+    def is_closed(self) -> bool:
+        """Every edge has exactly two faces, traversed in opposite directions."""
+        return (
+            self.boundary_edges == 0
+            and self.nonmanifold_edges == 0
+            and self.misoriented_edges == 0
+        )
+
+    @property
+    def is_outward(self) -> bool:
+        """Closed with positive volume: normals point out of the solid."""
+        return self.is_closed and self.volume > 0
+
+
+def weld_exact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices with bit-identical positions; drop faces that become degenerate.
+
+    Returns
+    -------
+    vertices : (V', 3) float64
+    faces : (F', 3) int64, F' <= F (faces with a repeated index removed)
+    """
+    uniq, inverse = np.unique(vertices, axis=0, return_inverse=True)
+    f = inverse.reshape(-1)[faces]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    return uniq, f[keep]
+
+
+def mesh_topology(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
+    """Compute the :class:`MeshTopology` of a mesh (vertices (V,3) float, faces (F,3) int)."""
+    v, f = weld_exact(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
+    n = len(v)
+    # Directed half-edges a->b of every face, as one int64 key each.
+    a = f.reshape(-1)
+    b = f[:, [1, 2, 0]].reshape(-1)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    undirected = lo * n + hi
+    forward = (a < b).astype(np.int64)  # direction of the half-edge along its undirected edge
+    order = np.argsort(undirected, kind="stable")
+    und_sorted = undirected[order]
+    starts = np.flatnonzero(np.r_[True, und_sorted[1:] != und_sorted[:-1]])
+    counts = np.diff(np.r_[starts, len(und_sorted)])
+    fwd_count = np.add.reduceat(forward[order], starts)
+    boundary = int((counts == 1).sum())
+    nonmanifold = int((counts > 2).sum())
+    two = counts == 2
+    misoriented = int((two & (fwd_count != 1)).sum())
+    components = _count_components(n, f)
+    return MeshTopology(
+        n_vertices=n,
+        n_faces=len(f),
+        boundary_edges=boundary,
+        nonmanifold_edges=nonmanifold,
+        misoriented_edges=misoriented,
+        components=components,
+        volume=signed_volume(v, f) if len(f) else 0.0,
+    )
+
+
+def _count_components(n_vertices: int, faces: np.ndarray) -> int:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(faces) == 0:
+        return 0
+    rows = faces[:, [0, 1, 2]].reshape(-1)
+    cols = faces[:, [1, 2, 0]].reshape(-1)
+    graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n_vertices,) * 2)
+    used = np.zeros(n_vertices, bool)
+    used[faces.reshape(-1)] = True
+    n_comp, labels = connected_components(graph, directed=False)
+    return int(len(np.unique(labels[used])))
+
+
+def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """Content hash (sha256 hex) of a mesh's float64 vertices and int64 faces.
+
+    Used to cache per-model work (the double-sided test) across the thousands of samples
+    that share one object model.
+    """
+    h = hashlib.sha256()
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    h.update(np.asarray(v.shape, np.int64).tobytes())
+    h.update(v.tobytes())
+    h.update(np.asarray(f.shape, np.int64).tobytes())
+    h.update(f.tobytes())
+    return h.hexdigest()

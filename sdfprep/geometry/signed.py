@@ -1,0 +1,181 @@
+"""Signed distance from points to a triangle mesh, NEGATIVE INSIDE.
+
+Magnitude: the exact Euclidean distance to the nearest triangle of the mesh as given (the
+triangle soup; for overlapping parts internal faces count, as in every per-mesh SDF sampler).
+
+Sign, chosen per mesh from its topology (:func:`choose_sign_method`):
+
+``"ray_winding"``
+    The mesh is closed and consistently oriented (after merging bit-identical vertices). Its
+    winding number is an integer, computed exactly by signed ray crossings; inside means
+    winding >= 1. Right for a single watertight body, for overlapping closed parts (a mug
+    whose handle pierces the body: ray *parity* calls the overlap outside, the winding number
+    says 2) and for self-intersecting closed meshes (MANO fingers pressed together). An
+    inward-oriented closed mesh (negative volume) is handled by flipping the crossings.
+``"fast_winding"``
+    Anything else (holes, boundary or non-manifold edges, inconsistent orientation): inside
+    is defined as generalised winding number > 0.5, computed with a fast hierarchical
+    approximation and recomputed exactly for every point where the approximation lies
+    within 0.25 of the threshold.
+``"exact_winding"``
+    On request only: exact winding numbers for every point, O(points x faces).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..tolerances import POINT_BATCH, WINDING_INSIDE_THRESHOLD, WINDING_RAYS
+from .distance import TriangleScene
+from .mesh import MeshTopology, as_mesh_arrays, face_cross, mesh_topology
+from .winding import exact_winding_numbers, fast_winding_numbers, ray_winding_numbers
+
+log = logging.getLogger(__name__)
+
+SIGN_METHODS = ("auto", "ray_winding", "fast_winding", "exact_winding")
+
+
+def choose_sign_method(topology: MeshTopology) -> str:
+    """The signing method sdfprep uses for a mesh of this topology (see the module doc)."""
+    return "ray_winding" if topology.is_closed else "fast_winding"
+
+
+@dataclass(frozen=True)
+class SignedDistanceResult:
+    """Signed distances of query points to one mesh.
+
+    Attributes
+    ----------
+    distance : (N,) float64
+        Signed distance, negative inside, in the mesh's unit (metres in sdfprep).
+    triangle : (N,) int64
+        Index of the nearest triangle of the mesh.
+    winding : (N,) float64
+        Winding number used for the sign.
+    method : str
+        The sign method used ("ray_winding", "fast_winding" or "exact_winding").
+    n_exact : int
+        Points whose winding number was computed exactly (fast_winding refinement).
+    """
+
+    distance: np.ndarray
+    triangle: np.ndarray
+    winding: np.ndarray
+    method: str
+    n_exact: int = 0
+
+
+class MeshSDF:
+    """A mesh prepared for repeated signed-distance queries (BVH and topology built once).
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like of float
+        Metres, any frame; query points must be in the same frame.
+    faces : (F, 3) array_like of int
+    method : {"auto", "ray_winding", "fast_winding", "exact_winding"}
+        "auto" picks by topology (:func:`choose_sign_method`). Forcing "ray_winding" on a
+        mesh that is not closed raises :class:`~sdfprep.errors.ConfigError`.
+    name : str
+        For messages.
+
+    Raises
+    ------
+    MeshError
+        If the mesh is empty, has NaNs, bad indices or only zero-area triangles.
+    """
+
+    def __init__(self, vertices, faces, method: str = "auto", name: str = "mesh"):
+        if method not in SIGN_METHODS:
+            raise ConfigError(f"sign method must be one of {SIGN_METHODS}, got {method!r}")
+        self.name = name
+        self.vertices, self.faces = as_mesh_arrays(vertices, faces, name)
+        self.topology = mesh_topology(self.vertices, self.faces)
+        if method == "auto":
+            method = choose_sign_method(self.topology)
+        elif method == "ray_winding" and not self.topology.is_closed:
+            raise ConfigError(
+                f"{name}: 'ray_winding' needs a closed, consistently oriented mesh "
+                f"({self.topology.boundary_edges} boundary, {self.topology.nonmanifold_edges} "
+                f"non-manifold, {self.topology.misoriented_edges} misoriented edges)"
+            )
+        self.method = method
+        self.face_normals = face_cross(self.vertices, self.faces)
+        # An inward-oriented closed mesh has winding -1 inside: flip the crossings.
+        self._orientation = -1 if (self.topology.is_closed and self.topology.volume < 0) else 1
+        self.scene = TriangleScene(self.vertices, self.faces)
+        log.debug(
+            "%s: %d faces, closed=%s, components=%d, sign method %s",
+            name, len(self.faces), self.topology.is_closed, self.topology.components, method,
+        )
+
+    def winding(self, points: np.ndarray, threads: int | None = None) -> tuple[np.ndarray, int]:
+        """Winding numbers (N,) float64 of ``points`` by this mesh's method, and n_exact."""
+        if self.method == "ray_winding":
+            w = ray_winding_numbers(
+                self.scene, self.face_normals * self._orientation, points, WINDING_RAYS, threads
+            )
+            return w.astype(np.float64), 0
+        if self.method == "fast_winding":
+            return fast_winding_numbers(self.vertices, self.faces, points)
+        return exact_winding_numbers(self.vertices, self.faces, points), len(points)
+
+    def query(self, points, threads: int | None = None) -> SignedDistanceResult:
+        """Signed distances of ``points`` (N, 3) to the mesh; batched to bound memory."""
+        p = np.ascontiguousarray(points, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points must have shape (N, 3), got {p.shape}")
+        n = len(p)
+        dist = np.empty(n)
+        tri = np.empty(n, np.int64)
+        wind = np.empty(n)
+        n_exact = 0
+        for s in range(0, n, POINT_BATCH):
+            q = p[s : s + POINT_BATCH]
+            d, t, _ = self.scene.distance(q, threads)
+            w, k = self.winding(q, threads)
+            n_exact += k
+            dist[s : s + POINT_BATCH] = np.where(w > WINDING_INSIDE_THRESHOLD, -d, d)
+            tri[s : s + POINT_BATCH] = t
+            wind[s : s + POINT_BATCH] = w
+        return SignedDistanceResult(dist, tri, wind, self.method, n_exact)
+
+
+def signed_distance(
+    vertices,
+    faces,
+    points,
+    method: str = "auto",
+    threads: int | None = None,
+    return_details: bool = False,
+):
+    """Signed distance from points to a triangle mesh, negative inside.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like of float
+        Mesh vertices, metres (any unit works; the result is in the same unit).
+    faces : (F, 3) array_like of int
+        Triangles, 0-based indices (uint32, int16, ... accepted).
+    points : (N, 3) array_like of float
+        Query points in the same frame as ``vertices``.
+    method : {"auto", "ray_winding", "fast_winding", "exact_winding"}
+        How the sign is decided; "auto" chooses per mesh (see :mod:`sdfprep.geometry.signed`).
+    threads : int, optional
+        Threads for the native queries; default the process setting of
+        :func:`sdfprep.pin_threads` (0 = all cores).
+    return_details : bool
+        Return a :class:`SignedDistanceResult` (distance, nearest triangle, winding number,
+        method used) instead of the bare array.
+
+    Returns
+    -------
+    (N,) float64 or SignedDistanceResult
+        Exact Euclidean point-to-triangle distance, negative inside.
+    """
+    result = MeshSDF(vertices, faces, method=method).query(points, threads)
+    return result if return_details else result.distance

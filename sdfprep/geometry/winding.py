@@ -1,0 +1,152 @@
+"""Generalised winding numbers: exact, fast-approximate, and by signed ray crossings.
+
+Inside means winding number > 0.5 (:data:`~sdfprep.tolerances.WINDING_INSIDE_THRESHOLD`).
+
+* :func:`exact_winding_numbers` sums the signed solid angles of all triangles
+  (van Oosterom & Strackee): exact, O(points x faces); used for references and for the few
+  points a fast method leaves ambiguous.
+* :func:`ray_winding_numbers` counts signed crossings along rays. For a CLOSED, consistently
+  oriented mesh the winding number is an integer, constant between surface sheets, changing by
+  +1/-1 at every crossing; counting crossings (+1 leaving through a face, -1 entering) along a
+  ray to infinity gives it exactly. Unlike ray parity it stays right inside overlapping closed
+  parts (winding 2, "inside") and in self-intersecting regions (MANO fingers). Several rays are
+  cast per point and the median kept, so a ray that grazes an edge (counted twice or not at
+  all in float32) cannot flip a sign.
+* :func:`fast_winding_numbers` (point-cloud-utils' Barnes-Hut approximation) for open meshes,
+  where the winding number is fractional; values near 0.5 are recomputed exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._optional import require
+from ..tolerances import FAST_WINDING_EXACT_MARGIN, WINDING_INSIDE_THRESHOLD
+
+#: Fixed, generic ray directions (unit vectors, not aligned with any axis or diagonal), so that
+#: axis-aligned meshes (boxes, voxel-like models) never present an edge along a ray.
+RAY_DIRECTIONS = np.array(
+    [
+        [0.5377, 0.8131, 0.2234],
+        [-0.6112, 0.1987, -0.7661],
+        [0.3119, -0.7431, 0.5920],
+        [-0.2743, -0.4562, -0.8467],
+        [0.8719, -0.3187, -0.3717],
+    ]
+)
+RAY_DIRECTIONS /= np.linalg.norm(RAY_DIRECTIONS, axis=1, keepdims=True)
+
+
+def exact_winding_numbers(
+    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, batch_elems: int = 4_000_000
+) -> np.ndarray:
+    """Exact generalised winding number of each point, (N,) float64.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    points : (N, 3) float64
+    batch_elems : int
+        Bound on points x faces evaluated at once (memory ~ 100 B per element).
+
+    Notes
+    -----
+    w(p) = 1/(4 pi) sum_f Omega_f(p), with the solid angle of triangle (a, b, c) seen from p
+    Omega = 2 atan2(a.(b x c), |a||b||c| + (a.b)|c| + (b.c)|a| + (c.a)|b|), a, b, c relative
+    to p. Cost O(N F): intended for small meshes and for the few ambiguous points.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    p = np.asarray(points, np.float64)
+    out = np.empty(len(p))
+    step = max(1, batch_elems // max(1, len(f)))
+    A, B, C = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    for s in range(0, len(p), step):
+        q = p[s : s + step, None, :]
+        a, b, c = A[None] - q, B[None] - q, C[None] - q
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        den = (
+            la * lb * lc
+            + np.einsum("ijk,ijk->ij", a, b) * lc
+            + np.einsum("ijk,ijk->ij", b, c) * la
+            + np.einsum("ijk,ijk->ij", c, a) * lb
+        )
+        out[s : s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+    return out
+
+
+def fast_winding_numbers(
+    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Winding numbers for open (or non-manifold) meshes: fast approximation, exact near 0.5.
+
+    Returns
+    -------
+    winding : (N,) float64
+    n_exact : int
+        How many points were recomputed exactly because the approximation was within
+        :data:`~sdfprep.tolerances.FAST_WINDING_EXACT_MARGIN` of the inside threshold.
+    """
+    pcu = require("point_cloud_utils")
+    w = np.asarray(
+        pcu.triangle_soup_fast_winding_number(
+            np.ascontiguousarray(vertices, np.float64),
+            np.ascontiguousarray(faces, np.int64),
+            np.ascontiguousarray(points, np.float64),
+        ),
+        np.float64,
+    ).reshape(-1)
+    ambiguous = np.flatnonzero(np.abs(w - WINDING_INSIDE_THRESHOLD) < FAST_WINDING_EXACT_MARGIN)
+    if len(ambiguous):
+        w[ambiguous] = exact_winding_numbers(vertices, faces, points[ambiguous])
+    return w, int(len(ambiguous))
+
+
+def ray_winding_numbers(
+    scene, face_normals: np.ndarray, points: np.ndarray, n_rays: int = 3, threads=None
+) -> np.ndarray:
+    """Winding numbers of a CLOSED, consistently oriented mesh by signed ray crossings.
+
+    Parameters
+    ----------
+    scene : TriangleScene
+        The mesh's BVH (:class:`sdfprep.geometry.distance.TriangleScene`).
+    face_normals : (F, 3) float64
+        Face normals following the faces' vertex order (need not be unit length).
+    points : (N, 3) float64
+    n_rays : int
+        Rays per point (odd, <= 5); the per-point median of the ray counts is returned.
+        Only (n_rays + 1) // 2 rays are cast to a point whose counts already agree.
+
+    Returns
+    -------
+    (N,) int64
+        The winding number (0 outside, 1 inside one body, 2 inside two overlapping parts,
+        -1 inside an inward-oriented mesh).
+    """
+    if not 1 <= n_rays <= len(RAY_DIRECTIONS) or n_rays % 2 == 0:
+        raise ValueError(f"n_rays must be odd and <= {len(RAY_DIRECTIONS)}, got {n_rays}")
+    points = np.asarray(points, np.float64)
+
+    def cast(k: int, pts: np.ndarray) -> np.ndarray:
+        d = RAY_DIRECTIONS[k]
+        ray_ids, tri = scene.list_intersections(pts, np.broadcast_to(d, pts.shape), threads)
+        # +1 when the ray leaves through the face (normal along the ray), -1 when it enters.
+        crossing = np.sign(face_normals[tri] @ d)
+        return np.bincount(ray_ids, weights=crossing, minlength=len(pts)).astype(np.int64)
+
+    # A majority needs (n+1)/2 equal counts: cast that many rays to every point, and the rest
+    # only to the points where those disagree (rare: a ray grazing an edge or a vertex).
+    first = (n_rays + 1) // 2
+    counts = np.stack([cast(k, points) for k in range(first)])
+    result = counts[0].copy()
+    if n_rays == 1:
+        return result
+    undecided = np.flatnonzero((counts != counts[0]).any(axis=0))
+    if len(undecided):
+        rest = [cast(k, points[undecided]) for k in range(first, n_rays)]
+        allc = np.vstack([counts[:, undecided]] + rest)
+        result[undecided] = np.median(allc, axis=0).astype(np.int64)
+    return result
