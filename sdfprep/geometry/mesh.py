@@ -119,6 +119,10 @@ class MeshTopology:
         Edge-connected components.
     volume : float
         Signed volume (see :func:`signed_volume`), in the vertices' unit cubed.
+    coplanar_part_faces : int
+        Faces lying in the same plane as a face of ANOTHER component (checked only when
+        there are several components). A ray crossing two coincident faces at the same
+        distance reports only one hit, so such meshes are not signed by ray crossings.
     """
 
     n_vertices: int
@@ -128,6 +132,7 @@ class MeshTopology:
     misoriented_edges: int
     components: int
     volume: float
+    coplanar_part_faces: int = 0
 
     @property
     def is_closed(self) -> bool:
@@ -177,7 +182,8 @@ def mesh_topology(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
     nonmanifold = int((counts > 2).sum())
     two = counts == 2
     misoriented = int((two & (fwd_count != 1)).sum())
-    components = _count_components(n, f)
+    components, labels = _components(n, f)
+    coplanar = _coplanar_part_faces(v, f, labels) if components > 1 else 0
     return MeshTopology(
         n_vertices=n,
         n_faces=len(f),
@@ -186,22 +192,53 @@ def mesh_topology(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
         misoriented_edges=misoriented,
         components=components,
         volume=signed_volume(v, f) if len(f) else 0.0,
+        coplanar_part_faces=coplanar,
     )
 
 
-def _count_components(n_vertices: int, faces: np.ndarray) -> int:
+def _components(n_vertices: int, faces: np.ndarray) -> tuple[int, np.ndarray]:
+    """Number of edge-connected components and each face's component label (F,)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     if len(faces) == 0:
-        return 0
+        return 0, np.zeros(0, np.int64)
     rows = faces[:, [0, 1, 2]].reshape(-1)
     cols = faces[:, [1, 2, 0]].reshape(-1)
     graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n_vertices,) * 2)
-    used = np.zeros(n_vertices, bool)
-    used[faces.reshape(-1)] = True
-    n_comp, labels = connected_components(graph, directed=False)
-    return int(len(np.unique(labels[used])))
+    _, labels = connected_components(graph, directed=False)
+    face_labels = labels[faces[:, 0]]
+    return int(len(np.unique(face_labels))), face_labels
+
+
+def _coplanar_part_faces(v: np.ndarray, f: np.ndarray, face_component: np.ndarray) -> int:
+    """Count faces sharing their plane with a face of another component.
+
+    Planes (unit normal up to sign, offset) are quantised on two grids offset by half a bin,
+    so two equal planes never fall on opposite sides of a bin boundary on both grids.
+    """
+    cross = face_cross(v, f)
+    norm = np.linalg.norm(cross, axis=1)
+    ok = norm > 0
+    n = cross[ok] / norm[ok, None]
+    # canonical sign: first non-zero coordinate positive
+    first = np.argmax(np.abs(n) > 1e-12, axis=1)
+    n *= np.sign(n[np.arange(len(n)), first])[:, None]
+    size = float(np.linalg.norm(v.max(0) - v.min(0))) or 1.0
+    d = np.einsum("ij,ij->i", n, v[f[ok, 0]]) / size
+    comp = face_component[ok]
+    flagged = np.zeros(len(n), bool)
+    for shift in (0.0, 0.5):
+        key = np.floor(np.c_[n * 1e6, d * 1e6] + shift).astype(np.int64)
+        _, group = np.unique(key, axis=0, return_inverse=True)
+        group = group.reshape(-1)
+        # a group is mixed when its faces do not all belong to one component
+        cmin = np.full(group.max() + 1, np.iinfo(np.int64).max)
+        cmax = np.full(group.max() + 1, -1)
+        np.minimum.at(cmin, group, comp)
+        np.maximum.at(cmax, group, comp)
+        flagged |= (cmin != cmax)[group]
+    return int(flagged.sum())
 
 
 def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:

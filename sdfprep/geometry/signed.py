@@ -6,7 +6,9 @@ triangle soup; for overlapping parts internal faces count, as in every per-mesh 
 Sign, chosen per mesh from its topology (:func:`choose_sign_method`):
 
 ``"ray_winding"``
-    The mesh is closed and consistently oriented (after merging bit-identical vertices). Its
+    The mesh is closed and consistently oriented (after merging bit-identical vertices), and
+    no two of its parts have faces in a common plane (a ray crossing two coincident faces
+    reports one hit, which would miscount). Its
     winding number is an integer, computed exactly by signed ray crossings; inside means
     winding >= 1. Right for a single watertight body, for overlapping closed parts (a mug
     whose handle pierces the body: ray *parity* calls the overlap outside, the winding number
@@ -41,7 +43,9 @@ SIGN_METHODS = ("auto", "ray_winding", "fast_winding", "exact_winding")
 
 def choose_sign_method(topology: MeshTopology) -> str:
     """The signing method sdfprep uses for a mesh of this topology (see the module doc)."""
-    return "ray_winding" if topology.is_closed else "fast_winding"
+    if topology.is_closed and topology.coplanar_part_faces == 0:
+        return "ray_winding"
+    return "fast_winding"
 
 
 @dataclass(frozen=True)
@@ -97,11 +101,12 @@ class MeshSDF:
         self.topology = mesh_topology(self.vertices, self.faces)
         if method == "auto":
             method = choose_sign_method(self.topology)
-        elif method == "ray_winding" and not self.topology.is_closed:
+        elif method == "ray_winding" and choose_sign_method(self.topology) != "ray_winding":
             raise ConfigError(
                 f"{name}: 'ray_winding' needs a closed, consistently oriented mesh "
                 f"({self.topology.boundary_edges} boundary, {self.topology.nonmanifold_edges} "
-                f"non-manifold, {self.topology.misoriented_edges} misoriented edges)"
+                f"non-manifold, {self.topology.misoriented_edges} misoriented edges, "
+                f"{self.topology.coplanar_part_faces} faces coplanar with another part)"
             )
         self.method = method
         self.face_normals = face_cross(self.vertices, self.faces)
