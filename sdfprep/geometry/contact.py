@@ -1,12 +1,13 @@
 """Hand-object contact measures, in metres.
 
 * ``mesh_distance``: minimum distance between the two triangle meshes (python-fcl, exact
-  triangle-triangle distance over BVHs); 0 when they intersect. This is the paper's
-  definition of "hand and object more than 5 mm apart".
+  triangle-triangle distance over BVHs); 0 when they intersect or one contains the other.
+  This is the paper's definition of "hand and object more than 5 mm apart".
 * ``vertex_distance``: minimum distance between hand vertices and object vertices (KD-tree);
   what the released DexYCB id lists were filtered with (``cKDTree(hand).query(obj)``). It is
   always >= ``mesh_distance``.
-* ``intersecting``: whether any hand triangle intersects any object triangle (fcl collide).
+* ``intersecting``: whether the two solids overlap: a hand triangle intersects an object
+  triangle (fcl collide), or one mesh lies entirely inside the other.
 * ``penetration_depth``: the deepest hand vertex inside the object (its distance to the
   object's surface), 0 when no hand vertex is inside: the usual hand-object penetration measure
   (ObMan, Hasson et al. 2019). fcl's mesh-mesh distance is 0 for any overlap, so the depth
@@ -106,4 +107,6 @@ def contact_measures(hand_vertices, hand_faces, object_vertices, object_faces,
             pen = float(-object_sdf.query(hand_sdf.vertices, threads).distance.min())
         if hand_sdf.query(object_sdf.vertices[:1], threads).distance[0] < 0:
             open_ = float(-hand_sdf.query(object_sdf.vertices, threads).distance.min())
+        if pen > 0 or open_ > 0:  # containment: the solids overlap without touching surfaces
+            mesh_d, intersecting = 0.0, True
     return ContactResult(mesh_d, vert_d, intersecting, pen, open_)

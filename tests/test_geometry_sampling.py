@@ -1,0 +1,121 @@
+"""sample_sdf: reference counts and parameters, metres, determinism, consistency."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdfprep import SamplingConfig, joint_normalisation, sample_sdf, signed_distance
+from sdfprep.errors import ConfigError
+from sdfprep.geometry.distance import closest_point_on_triangles
+from sdfprep.geometry.sampling import NOISE_NARROW, NOISE_UNIFORM, NOISE_WIDE
+
+from . import geometry_fixtures as fx
+
+
+def pair(scale=1.0):
+    """A 'hand' (capsule tripod) touching an 'object' (mug), about hand-object size in metres."""
+    (hv, hf), _ = fx.capsule_union()
+    ov, of = fx.mug()
+    return hv * 0.1 * scale, hf, (ov * 0.08 + [0.05, 0.0, 0.0]) * scale, of
+
+
+@pytest.fixture(scope="module")
+def samples():
+    hv, hf, ov, of = pair()
+    return sample_sdf(hv, hf, ov, of, seed=7)
+
+
+def test_reference_counts(samples):
+    assert len(samples) == 40_000
+    for mesh in (0, 1):
+        sel = samples.source_mesh == mesh
+        assert sel.sum() == 20_000
+        levels = np.bincount(samples.noise_level[sel], minlength=3)
+        assert levels.tolist() == [9_400, 9_400, 1_200]
+    assert (samples.source_triangle[samples.noise_level == NOISE_UNIFORM] == -1).all()
+    assert (samples.source_triangle[samples.noise_level != NOISE_UNIFORM] >= 0).all()
+
+
+def test_dtypes_and_shapes(samples):
+    assert samples.points.shape == (40_000, 3) and samples.points.dtype == np.float64
+    assert samples.sdf_hand.dtype == samples.sdf_obj.dtype == np.float64
+    assert samples.hand_triangle.dtype == np.int32
+    assert samples.source_mesh.dtype == samples.noise_level.dtype == np.uint8
+    assert samples.sign_method == {"hand": "ray_winding", "object": "ray_winding"}
+
+
+def test_joint_normalisation_definition():
+    hv, hf, ov, of = pair()
+    n = joint_normalisation(hv, ov)
+    allv = np.vstack([hv, ov])
+    np.testing.assert_allclose(n.centre, 0.5 * (allv.min(0) + allv.max(0)))
+    assert n.radius == pytest.approx(np.linalg.norm(allv - n.centre, axis=1).max() * 1.03)
+    assert np.linalg.norm(n.to_normalised(allv), axis=1).max() == pytest.approx(1 / 1.03)
+    np.testing.assert_allclose(n.offset, -n.centre)
+    assert n.scale == pytest.approx(1 / n.radius)
+
+
+def test_uniform_points_fill_the_normalised_cube(samples):
+    u = samples.normalisation.to_normalised(samples.points[samples.noise_level == NOISE_UNIFORM])
+    assert np.abs(u).max() <= 1.0
+    assert np.abs(u).max() > 0.95  # they reach the cube's corners, not only the sphere
+    assert np.abs(u.mean(axis=0)).max() < 0.06
+
+
+def test_noise_levels_match_sigmas(samples):
+    """Perturbation distance to the source triangle's plane ~ |N(0, sigma)| (normalised)."""
+    r = samples.normalisation.radius
+    for level, sigma in ((NOISE_WIDE, 0.0707), (NOISE_NARROW, 0.02236)):
+        sel = (samples.noise_level == level) & (samples.source_mesh == 0)
+        d = np.abs(samples.sdf_hand[sel]) / r
+        # the distance to the surface is at most the perturbation length, and about |N|
+        assert np.median(d) < sigma
+        assert np.median(d) > 0.3 * sigma
+
+
+def test_sdf_in_metres_and_consistent_with_signed_distance(samples):
+    hv, hf, ov, of = pair()
+    np.testing.assert_array_equal(samples.sdf_hand, signed_distance(hv, hf, samples.points))
+    np.testing.assert_array_equal(samples.sdf_obj, signed_distance(ov, of, samples.points))
+    # the nearest hand triangle reproduces |sdf_hand|
+    tri = hv[hf[samples.hand_triangle]]
+    c = closest_point_on_triangles(samples.points, tri)
+    np.testing.assert_allclose(np.linalg.norm(samples.points - c, axis=1),
+                               np.abs(samples.sdf_hand), rtol=0, atol=1e-12)
+    # inside points exist for both meshes
+    assert (samples.sdf_hand < 0).mean() > 0.1 and (samples.sdf_obj < 0).mean() > 0.1
+
+
+def test_scale_equivariance_metres():
+    """Scaling the scene by 2 doubles positions and distances (same seed)."""
+    a = sample_sdf(*pair(1.0), seed=3)
+    b = sample_sdf(*pair(2.0), seed=3)
+    np.testing.assert_allclose(b.points, 2 * a.points, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b.sdf_hand, 2 * a.sdf_hand, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(np.sign(b.sdf_obj), np.sign(a.sdf_obj))
+
+
+def test_seeded_bit_identical():
+    hv, hf, ov, of = pair()
+    a = sample_sdf(hv, hf, ov, of, seed=11, threads=1)
+    b = sample_sdf(hv, hf, ov, of, seed=11, threads=2)
+    c = sample_sdf(hv, hf, ov, of, seed=12)
+    for name in ("points", "sdf_hand", "sdf_obj", "hand_triangle", "noise_level",
+                 "source_triangle"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    assert not np.array_equal(a.points, c.points)
+
+
+def test_custom_config_counts():
+    hv, hf, ov, of = pair()
+    cfg = SamplingConfig(surface_points=100, uniform_points=10)
+    s = sample_sdf(hv, hf, ov, of, seed=0, config=cfg)
+    assert len(s) == 2 * 210 == 2 * cfg.points_per_mesh
+
+
+def test_bad_config():
+    with pytest.raises(ConfigError):
+        SamplingConfig(surface_points=0, uniform_points=0)
+    with pytest.raises(ConfigError):
+        SamplingConfig(noise_sigmas=(0.0,))
