@@ -404,7 +404,8 @@ def test_close_wrist_orients_by_boundary_and_rejects_bad_input(right_model, left
     with pytest.raises(MeshError):
         close_wrist(r)  # already closed: no loop
     with pytest.raises(MeshError):
-        close_wrist(right_model.faces[10:])  # several holes
+        tip_face = np.flatnonzero(np.any(right_model.faces == 745, axis=1))[0]
+        close_wrist(np.delete(right_model.faces, tip_face, axis=0))  # a second hole
     with_vertices = close_wrist(right_model.faces, right_model.v_template)
     mesh = trimesh.Trimesh(right_model.v_template, with_vertices, process=False)
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
