@@ -1,0 +1,145 @@
+"""Benchmark: core-seconds to sample and sign one hand-object sample (40,000 points).
+
+Run:  .venv/bin/python bench/bench_sample.py            (about 2-4 minutes)
+      .venv/bin/python bench/bench_sample.py --quick    (smaller baseline subsets)
+
+Everything runs pinned to ONE thread and is timed with process CPU time (core-seconds), and
+every figure is printed as a ratio against baselines measured in the same run, because the
+machines are noisy and absolute times drift. Compared, for the same 40,000 points against a
+hand of 1,552 faces (MANO topology stand-in, closed) and objects of ~1k, ~10k and ~30k faces:
+
+* sdfprep ``sample_sdf``: point generation, exact distances, signs and nearest hand
+  triangle for both meshes (the double-sided test is timed separately, per new mesh);
+* floor: bare open3d ``RaycastingScene.compute_distance`` of the same points to both meshes
+  (unsigned distance, no sign);
+* trimesh: ``trimesh.proximity.signed_distance`` of the same points to both meshes (a
+  straightforward pipeline). It is slow, so it runs on a subset of the points and is scaled
+  linearly to 40,000 (the subset size is printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+import sdfprep  # noqa: E402
+from sdfprep.mano.synthetic import synthetic_hand_mesh  # noqa: E402
+
+sdfprep.pin_threads(1)
+
+
+def mug(body_sections: int, major: int, minor: int, centre):
+    """A closed two-part object (cylinder + torus handle piercing it), ~hand-object size."""
+    import trimesh
+
+    body = trimesh.creation.cylinder(radius=0.035, height=0.09, sections=body_sections)
+    handle = trimesh.creation.torus(major_radius=0.025, minor_radius=0.007,
+                                    major_sections=major, minor_sections=minor)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation([0.04, 0.0, 0.0])
+    v = np.vstack([body.vertices, handle.vertices]) + centre
+    f = np.vstack([body.faces, handle.faces + len(body.vertices)])
+    return v, f
+
+
+def open_variant(v, f, fraction=0.005, seed=0):
+    """The same object with a few faces removed: open, signed by winding numbers."""
+    g = np.random.default_rng(seed)
+    keep = g.random(len(f)) > fraction
+    return v, f[keep]
+
+
+def cpu(fn, repeat):
+    best = np.inf
+    out = None
+    for _ in range(repeat):
+        t = time.process_time()
+        out = fn()
+        best = min(best, time.process_time() - t)
+    return best, out
+
+
+def floor_distance(hv, hf, ov, of, points):
+    import open3d as o3d
+
+    total = 0.0
+    for v, f in ((hv, hf), (ov, of)):
+        scene = o3d.t.geometry.RaycastingScene()
+        c = 0.5 * (v.min(0) + v.max(0))
+        scene.add_triangles(o3d.core.Tensor((v - c).astype(np.float32)),
+                            o3d.core.Tensor(f.astype(np.uint32)))
+        d = scene.compute_distance(o3d.core.Tensor((points - c).astype(np.float32)), nthreads=1)
+        total += float(d.numpy().sum())
+    return total
+
+
+def trimesh_pipeline(hv, hf, ov, of, points):
+    import trimesh
+
+    h = trimesh.Trimesh(hv, hf, process=False)
+    o = trimesh.Trimesh(ov, of, process=False)
+    # trimesh: positive inside; negate to sdfprep's convention
+    return -trimesh.proximity.signed_distance(h, points), -trimesh.proximity.signed_distance(o, points)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for the fast methods")
+    ap.add_argument("--quick", action="store_true", help="smaller trimesh subsets")
+    ap.add_argument("--skip-double-sided", action="store_true")
+    args = ap.parse_args(argv)
+
+    hv, hf = synthetic_hand_mesh("right")
+    palm = hv.mean(axis=0)
+    objects = {
+        "~1k faces": mug(64, 24, 16, palm + [0.0, 0.05, 0.0]),
+        "~10k faces": mug(256, 96, 48, palm + [0.0, 0.05, 0.0]),
+        "~30k faces": mug(512, 192, 72, palm + [0.0, 0.05, 0.0]),
+    }
+    objects["~10k faces, open"] = open_variant(*objects["~10k faces"])
+    subset = 2_000 if args.quick else 8_000
+
+    print(f"sdfprep {sdfprep.__version__}, numpy {np.__version__}, 1 thread, process CPU time")
+    print(f"hand: {len(hf)} faces (closed MANO-topology stand-in)\n")
+    header = (f"{'object':<20}{'faces':>7}{'method':>14}{'sdfprep s':>11}{'floor s':>9}"
+              f"{'trimesh s':>11}{'x floor':>9}{'trimesh/sdfprep':>17}{'dbl-sided s':>13}")
+    print(header)
+    print("-" * len(header))
+    rows = []
+    for name, (ov, of) in objects.items():
+        sdf_t, samples = cpu(lambda: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1),
+                             args.repeat)
+        pts = samples.points
+        floor_t, _ = cpu(lambda: floor_distance(hv, hf, ov, of, pts), args.repeat)
+        sel = np.random.default_rng(1).choice(len(pts), subset, replace=False)
+        tm_t, (tm_h, tm_o) = cpu(lambda: trimesh_pipeline(hv, hf, ov, of, pts[sel]), 1)
+        tm_t *= len(pts) / subset
+        ds_t = float("nan")
+        if not args.skip_double_sided:
+            ds_t, _ = cpu(lambda: sdfprep.double_sided_test(ov, of), 1)
+        method = samples.sign_method["object"]
+        rows.append((name, len(of), method, sdf_t, floor_t, tm_t, ds_t))
+        print(f"{name:<20}{len(of):>7}{method:>14}{sdf_t:>11.3f}{floor_t:>9.3f}{tm_t:>11.2f}"
+              f"{sdf_t / floor_t:>9.2f}{tm_t / sdf_t:>17.1f}{ds_t:>13.2f}")
+        # sanity: trimesh's signs agree with ours away from the surface
+        far = np.abs(samples.sdf_obj[sel]) > 1e-4
+        agree = (np.sign(tm_o[far]) == np.sign(samples.sdf_obj[sel][far])).mean()
+        if agree < 0.99:
+            print(f"    note: trimesh sign agreement with sdfprep on this object: {agree:.4f}")
+    hand_ds, _ = cpu(lambda: sdfprep.double_sided_test(hv, hf), 1) if not args.skip_double_sided else (float("nan"), None)
+    print(f"\ndouble-sided test of the hand ({len(hf)} faces): {hand_ds:.2f} s")
+    print("goals: sdfprep <= 0.4 s at ~10k faces, >= 10x faster than trimesh, <= 4x the floor; "
+          "double-sided <= 1.5 s per new mesh")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
