@@ -475,3 +475,24 @@ def load_mano_like(model):
 
     side = "left" if model.side == "right" else "right"
     return model_from_dict(make_synthetic_mano(side), source="<synthetic>", side=side)
+
+
+def test_cleaned_file_with_20_components_and_dense_regressor(tmp_path, caplog):
+    d = make_synthetic_mano("left")
+    d["shapedirs"] = synthetic_shapedirs_stored("left")
+    d["J_regressor"] = d["J_regressor"].toarray()
+    p = tmp_path / "MANO_LEFT.pkl"
+    p.write_bytes(pickle.dumps(d, protocol=4))
+    with caplog.at_level("WARNING", logger="sdfprep.mano.model"):
+        m = load_mano(p, "left")
+    assert "20 components" in caplog.text
+    np.testing.assert_array_equal(m.shapedirs, d["shapedirs"][:, :, :10])
+
+
+def test_truncated_npz(tmp_path, mano_dir):
+    npz = convert_mano(mano_dir / "MANO_RIGHT.pkl", tmp_path / "MANO_RIGHT.npz")
+    data = npz.read_bytes()
+    npz.write_bytes(data[: len(data) // 3])
+    with pytest.raises(ModelFileError) as e:
+        load_mano(npz, "right")
+    _assert_names(e, npz)

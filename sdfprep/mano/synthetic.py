@@ -139,7 +139,7 @@ def _stitch(a_idx, a_ang, b_idx, b_ang):
     a_ang = np.roll(a_ang, -sa)
     b_ang = np.roll(b_ang, -sb)
     if np.any(np.diff(a_ang) <= 0) or np.any(np.diff(b_ang) <= 0):
-        raise AssertionError("synthetic MANO: loop angles are not monotone")
+        raise RuntimeError("synthetic MANO: loop angles are not monotone")
     na, nb = len(a_idx), len(b_idx)
     tris = []
     i = j = 0
@@ -252,8 +252,7 @@ def _build_right_mesh():
     wrist32 = _palm_like_ring(_PALM_RING // 2, _WRIST, *_WRIST_HALF)
     palm_rings = [wrist]
     for u in _PALM_RINGS_U:
-        ease = u
-        pts = (1 - ease) * wrist32 + ease * base
+        pts = (1 - u) * wrist32 + u * base
         # slight palm bulge in width and thickness mid-way
         bulge = 4 * u * (1 - u)
         ctr = np.array([pts[:, 0].mean(), 0.5 * (pts[:, 1].max() + pts[:, 1].min()), 0.0])
@@ -297,8 +296,8 @@ def _build_right_mesh():
         if name == "middle":  # two apex vertices side by side (ids 444 and 445)
             e1, _ = _frame(d_tip)
             apex = b.add(np.stack([p_tip + 0.0018 * e1, p_tip - 0.0018 * e1]), name, length)
-            last_c = np.mean(b_verts(b, prev), axis=0)
-            b.faces += _stitch(prev, _angles(b_verts(b, prev), last_c, d_tip),
+            last_c = np.mean(_verts_of(b, prev), axis=0)
+            b.faces += _stitch(prev, _angles(_verts_of(b, prev), last_c, d_tip),
                                apex, [0.0, np.pi])
             tip_vertex["middle"] = apex[0]
             tip_vertex["middle_b"] = apex[1]
@@ -311,7 +310,7 @@ def _build_right_mesh():
     ra, rb = palm_rings[_THUMB_HOLE_RING], palm_rings[_THUMB_HOLE_RING + 1]
     cols = list(_THUMB_HOLE_COLS) + [(_THUMB_HOLE_COLS[-1] + 1) % _PALM_RING]
     hole = [ra[c] for c in cols] + [rb[c] for c in cols[::-1]]
-    hv = b_verts(b, hole)
+    hv = _verts_of(b, hole)
     hc = hv.mean(axis=0)
     newell = np.zeros(3)
     for i in range(len(hv)):
@@ -338,8 +337,8 @@ def _build_right_mesh():
             r *= 0.85 if s < tlen - 0.003 else 0.52
         ring = b.add(_ring(p, d, r, 0.9 * r, _THUMB_RING_SIZE, 0.0, up=thumb_up), "thumb", s)
         axis = p - prev_c
-        b.faces += _stitch(prev, _angles(b_verts(b, prev), prev_c, axis, thumb_up),
-                           ring, _angles(b_verts(b, ring), p, axis, thumb_up))
+        b.faces += _stitch(prev, _angles(_verts_of(b, prev), prev_c, axis, thumb_up),
+                           ring, _angles(_verts_of(b, ring), p, axis, thumb_up))
         for j, sj in joint_s.items():
             if abs(sj - s) < 1e-12:
                 b.joint_rings[j] = ring
@@ -352,7 +351,7 @@ def _build_right_mesh():
     verts = np.array(b.verts)
     faces = np.array(b.faces, dtype=np.int64)
     if len(verts) != NUM_VERTS or len(faces) != NUM_FACES:
-        raise AssertionError(f"synthetic MANO: {len(verts)} verts / {len(faces)} faces")
+        raise RuntimeError(f"synthetic MANO: {len(verts)} verts / {len(faces)} faces")
     chains = {"palm": None, "thumb": tpts}
     chains.update(finger_pts)
     meta = dict(chain=np.array(b.chain), s=np.array(b.s), joint_rings=b.joint_rings,
@@ -360,7 +359,7 @@ def _build_right_mesh():
     return verts, faces, meta
 
 
-def b_verts(b, idx):
+def _verts_of(b, idx):
     return np.array([b.verts[i] for i in idx])
 
 
