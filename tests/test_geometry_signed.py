@@ -68,9 +68,32 @@ def test_open_mesh_against_libigl():
     v, f = fx.open_sphere()
     assert not sdfprep.mesh_topology(v, f).is_closed
     p = fx.deepsdf_points(v, f, seed=3)
-    res, _, w = check_against_libigl(v, f, p, "fast_winding")
+    res, _, w = check_against_libigl(v, f, p, "patched_winding")
     # fractional winding numbers exist near the holes, and the rule is w > 0.5
     assert ((w > 0.05) & (w < 0.95)).any()
+    # patched winding numbers are exact, not only their sign
+    assert np.max(np.abs(res.winding - w)) < 1e-2
+
+
+def test_open_mesh_with_many_small_holes_and_pinch_vertices():
+    """Random faces removed: holes sharing vertices (pinched boundary) still patch exactly."""
+    v, f = fx.sphere(subdivisions=4)
+    keep = fx.rng(30).random(len(f)) > 0.03
+    p = fx.deepsdf_points(v, f[keep], seed=31)
+    res, _, w = check_against_libigl(v, f[keep], p, "patched_winding")
+    assert np.max(np.abs(res.winding - w)) < 1e-2
+
+
+def test_non_manifold_open_mesh_uses_fast_winding():
+    """A fin glued along an edge (three faces on one edge): hierarchical winding numbers."""
+    v, f = fx.sphere(subdivisions=3)
+    e0, e1 = f[0, 0], f[0, 1]
+    tip = v[[e0, e1]].mean(axis=0) * 1.5
+    v2 = np.vstack([v, tip])
+    f3 = np.vstack([f, [[e0, e1, len(v)]]])  # closed sphere + fin: edge (e0, e1) has 3 faces
+    assert sdfprep.mesh_topology(v2, f3).nonmanifold_edges == 1
+    p = fx.deepsdf_points(v, f, seed=32)
+    check_against_libigl(v2, f3, p, "fast_winding")
 
 
 def test_inward_oriented_closed_mesh_is_flipped():
@@ -154,6 +177,11 @@ def test_methods_and_forced_method():
     c = signed_distance(v, f, p, method="exact_winding")
     np.testing.assert_array_equal(np.sign(a), np.sign(c))
     np.testing.assert_array_equal(np.sign(b), np.sign(c))
+    vo, fo = fx.open_sphere(2)
+    po = fx.rng(9).uniform(-1.2, 1.2, (300, 3))
+    np.testing.assert_array_equal(
+        np.sign(signed_distance(vo, fo, po, method="patched_winding")),
+        np.sign(signed_distance(vo, fo, po, method="exact_winding")))
     with pytest.raises(sdfprep.ConfigError):
         MeshSDF(*fx.open_sphere(2), method="ray_winding")
     with pytest.raises(sdfprep.ConfigError):

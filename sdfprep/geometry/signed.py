@@ -14,8 +14,14 @@ Sign, chosen per mesh from its topology (:func:`choose_sign_method`):
     whose handle pierces the body: ray *parity* calls the overlap outside, the winding number
     says 2) and for self-intersecting closed meshes (MANO fingers pressed together). An
     inward-oriented closed mesh (negative volume) is handled by flipping the crossings.
+``"patched_winding"``
+    An open mesh that is otherwise clean (manifold, consistently oriented, holes bounded by
+    simple loops): inside is defined as generalised winding number > 0.5, computed EXACTLY
+    as the winding number of the mesh closed by a fan patch over every hole (signed ray
+    crossings, an integer) minus the patches' own winding number (solid angles of the few
+    patch triangles; see :class:`~sdfprep.geometry.winding.PatchedWinding`).
 ``"fast_winding"``
-    Anything else (holes, boundary or non-manifold edges, inconsistent orientation): inside
+    Anything else (non-manifold edges, inconsistent orientation, coplanar parts): inside
     is defined as generalised winding number > 0.5, computed with a fast hierarchical
     approximation and recomputed exactly for every point where the approximation lies
     within 0.25 of the threshold.
@@ -34,17 +40,27 @@ from ..errors import ConfigError
 from ..tolerances import POINT_BATCH, WINDING_INSIDE_THRESHOLD, WINDING_RAYS
 from .distance import TriangleScene
 from .mesh import MeshTopology, as_mesh_arrays, face_cross, mesh_topology
-from .winding import exact_winding_numbers, fast_winding_numbers, ray_winding_numbers
+from .winding import (
+    PatchedWinding,
+    exact_winding_numbers,
+    fast_winding_numbers,
+    ray_winding_numbers,
+)
 
 log = logging.getLogger(__name__)
 
-SIGN_METHODS = ("auto", "ray_winding", "fast_winding", "exact_winding")
+SIGN_METHODS = ("auto", "ray_winding", "patched_winding", "fast_winding", "exact_winding")
 
 
 def choose_sign_method(topology: MeshTopology) -> str:
-    """The signing method sdfprep uses for a mesh of this topology (see the module doc)."""
-    if topology.is_closed and topology.coplanar_part_faces == 0:
-        return "ray_winding"
+    """The signing method sdfprep uses for a mesh of this topology (see the module doc).
+
+    "patched_winding" is the choice for an open mesh that is otherwise clean; if its holes
+    turn out not to be simple loops, :class:`MeshSDF` falls back to "fast_winding".
+    """
+    if topology.coplanar_part_faces == 0 and topology.nonmanifold_edges == 0 \
+            and topology.misoriented_edges == 0:
+        return "ray_winding" if topology.boundary_edges == 0 else "patched_winding"
     return "fast_winding"
 
 
@@ -61,7 +77,8 @@ class SignedDistanceResult:
     winding : (N,) float64
         Winding number used for the sign.
     method : str
-        The sign method used ("ray_winding", "fast_winding" or "exact_winding").
+        The sign method used ("ray_winding", "patched_winding", "fast_winding" or
+        "exact_winding").
     n_exact : int
         Points whose winding number was computed exactly (fast_winding refinement).
     """
@@ -81,7 +98,7 @@ class MeshSDF:
     vertices : (V, 3) array_like of float
         Metres, any frame; query points must be in the same frame.
     faces : (F, 3) array_like of int
-    method : {"auto", "ray_winding", "fast_winding", "exact_winding"}
+    method : {"auto", "ray_winding", "patched_winding", "fast_winding", "exact_winding"}
         "auto" picks by topology (:func:`choose_sign_method`). Forcing "ray_winding" on a
         mesh that is not closed raises :class:`~sdfprep.errors.ConfigError`.
     name : str
@@ -108,6 +125,14 @@ class MeshSDF:
                 f"non-manifold, {self.topology.misoriented_edges} misoriented edges, "
                 f"{self.topology.coplanar_part_faces} faces coplanar with another part)"
             )
+        self._patched = None
+        if method == "patched_winding":
+            from .mesh import weld_exact
+
+            self._patched = PatchedWinding.build(*weld_exact(self.vertices, self.faces))
+            if self._patched is None:
+                log.debug("%s: holes are not simple loops; using fast_winding", name)
+                method = "fast_winding"
         self.method = method
         self.face_normals = face_cross(self.vertices, self.faces)
         # An inward-oriented closed mesh has winding -1 inside: flip the crossings.
@@ -125,6 +150,8 @@ class MeshSDF:
                 self.scene, self.face_normals * self._orientation, points, WINDING_RAYS, threads
             )
             return w.astype(np.float64), 0
+        if self.method == "patched_winding":
+            return self._patched(points, WINDING_RAYS, threads)
         if self.method == "fast_winding":
             return fast_winding_numbers(self.vertices, self.faces, points)
         return exact_winding_numbers(self.vertices, self.faces, points), len(points)
@@ -168,7 +195,7 @@ def signed_distance(
         Triangles, 0-based indices (uint32, int16, ... accepted).
     points : (N, 3) array_like of float
         Query points in the same frame as ``vertices``.
-    method : {"auto", "ray_winding", "fast_winding", "exact_winding"}
+    method : {"auto", "ray_winding", "patched_winding", "fast_winding", "exact_winding"}
         How the sign is decided; "auto" chooses per mesh (see :mod:`sdfprep.geometry.signed`).
     threads : int, optional
         Threads for the native queries; default the process setting of

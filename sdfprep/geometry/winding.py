@@ -150,3 +150,158 @@ def ray_winding_numbers(
         allc = np.vstack([counts[:, undecided]] + rest)
         result[undecided] = np.median(allc, axis=0).astype(np.int64)
     return result
+
+
+class PatchedWinding:
+    """Exact generalised winding numbers of an OPEN, consistently oriented manifold mesh.
+
+    The winding number is additive over triangles. Closing every hole with a fan of triangles
+    around the hole's centroid (a *patch*, oriented against the hole's boundary) gives a
+    closed surface, whose winding number is an integer computed exactly by signed ray
+    crossings; the open mesh's winding number is that integer minus the patches' own
+    winding number, a sum of solid angles over the few patch triangles:
+
+        w_open(p) = w_closed(p) - w_patches(p)
+
+    A patch's solid angle is evaluated exactly for points near it and by its dipole term far
+    from it; points whose result lies within 0.1 of the 0.5 threshold are recomputed with
+    every patch exactly. Cost: the closed-mesh ray cost plus O(points near holes x patch
+    triangles), instead of a hierarchical approximation over the whole mesh.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        Manifold, consistently oriented, with boundary loops (see :meth:`build`).
+    """
+
+    #: Ambiguity margin around the threshold for the all-exact recomputation.
+    MARGIN = 0.1
+    #: A patch is "near" a point within its radius plus this many times its size.
+    NEAR = 2.0
+
+    def __init__(self, closed_vertices, closed_faces, patch_tris, patch_centres, patch_radii,
+                 patch_vector_areas, patch_slices):
+        from .distance import TriangleScene
+        from .mesh import face_cross
+
+        self.scene = TriangleScene(closed_vertices, closed_faces)
+        self.normals = face_cross(closed_vertices, closed_faces)
+        self.patch_tris = patch_tris  # (P, 3, 3) all patch triangles' corners
+        self.patch_centres = patch_centres  # (H, 3)
+        self.patch_radii = patch_radii  # (H,)
+        self.patch_vector_areas = patch_vector_areas  # (H, 3)
+        self.patch_slices = patch_slices  # (H, 2) rows of patch_tris per hole
+
+    @classmethod
+    def build(cls, vertices: np.ndarray, faces: np.ndarray):
+        """Patch the holes of a welded mesh; None when its boundary is not simple loops."""
+        n = len(vertices)
+        a = faces.reshape(-1)
+        b = faces[:, [1, 2, 0]].reshape(-1)
+        key = a * n + b
+        rev = b * n + a
+        boundary = ~np.isin(key, rev)
+        ba, bb = a[boundary], b[boundary]
+        if len(ba) == 0:
+            return None  # closed
+        # The boundary half-edges form a 1-cycle (in-degree = out-degree at every vertex), so
+        # walking unused outgoing edges until back at the start splits it into closed loops,
+        # also at pinch vertices shared by two holes. Any such split patches correctly: the
+        # patches' boundary is the reverse of the mesh's boundary either way.
+        outgoing: dict[int, list[int]] = {}
+        for u, w_ in zip(ba.tolist(), bb.tolist()):
+            outgoing.setdefault(u, []).append(w_)
+        indeg = np.bincount(bb, minlength=n)
+        outdeg = np.bincount(ba, minlength=n)
+        if not np.array_equal(indeg, outdeg):
+            return None
+        loops = []
+        for start in list(outgoing):
+            while outgoing[start]:
+                loop = [start]
+                cur = outgoing[start].pop()
+                while cur != start:
+                    loop.append(cur)
+                    if not outgoing.get(cur):
+                        return None
+                    cur = outgoing[cur].pop()
+                if len(loop) >= 3:
+                    loops.append(np.asarray(loop, np.int64))
+                elif len(loop) == 2:  # two half-edges u->v->u: a slit, patched by nothing
+                    continue
+        new_vertices = [vertices]
+        new_faces = [faces]
+        tris, centres, radii, areas, slices = [], [], [], [], []
+        next_index = n
+        row = 0
+        for loop in loops:
+            ring = vertices[loop]
+            c = ring.mean(axis=0)
+            # boundary half-edge loop[i] -> loop[i+1]; the patch triangle holds the reverse
+            fa = loop
+            fb = np.roll(loop, -1)
+            fan = np.stack([fb, fa, np.full(len(loop), next_index)], axis=1)
+            new_vertices.append(c[None])
+            new_faces.append(fan)
+            corners = np.stack([vertices[fb], vertices[fa], np.broadcast_to(c, ring.shape)], axis=1)
+            tris.append(corners)
+            centres.append(c)
+            radii.append(float(np.linalg.norm(ring - c, axis=1).max()))
+            areas.append(0.5 * np.cross(corners[:, 1] - corners[:, 0],
+                                        corners[:, 2] - corners[:, 0]).sum(axis=0))
+            slices.append((row, row + len(loop)))
+            row += len(loop)
+            next_index += 1
+        return cls(np.vstack(new_vertices), np.vstack(new_faces), np.concatenate(tris),
+                   np.asarray(centres), np.asarray(radii), np.asarray(areas),
+                   np.asarray(slices, np.int64))
+
+    @property
+    def n_patches(self) -> int:
+        return len(self.patch_centres)
+
+    def _patch_exact(self, h: int, points: np.ndarray) -> np.ndarray:
+        s, e = self.patch_slices[h]
+        tri = self.patch_tris[s:e]
+        flat = tri.reshape(-1, 3)
+        f = np.arange(len(flat)).reshape(-1, 3)
+        return exact_winding_numbers(flat, f, points)
+
+    def patches_winding(self, points: np.ndarray, all_exact: bool = False) -> np.ndarray:
+        """Winding number of the patches alone, (N,) float64."""
+        n, h = len(points), self.n_patches
+        w = np.zeros(n)
+        if all_exact:
+            for k in range(h):
+                w += self._patch_exact(k, points)
+            return w
+        near_idx: list[list[np.ndarray]] = [[] for _ in range(h)]
+        step = max(1, 2_000_000 // max(1, h))
+        reach = self.patch_radii * (1.0 + self.NEAR)
+        for s in range(0, n, step):
+            d = points[s:s + step, None, :] - self.patch_centres[None]  # (n, H, 3)
+            dist = np.linalg.norm(d, axis=2)
+            near = dist < reach
+            # dipole term of each far patch: A.(c - p) / (4 pi |c - p|^3)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                far_term = -np.einsum("nhk,hk->nh", d, self.patch_vector_areas) / (
+                    4.0 * np.pi * dist ** 3)
+            w[s:s + step] = np.where(near, 0.0, far_term).sum(axis=1)
+            rows, cols = np.nonzero(near)
+            for k in np.unique(cols):
+                near_idx[k].append(rows[cols == k] + s)
+        for k in range(h):
+            if near_idx[k]:
+                idx = np.concatenate(near_idx[k])
+                w[idx] += self._patch_exact(k, points[idx])
+        return w
+
+    def __call__(self, points: np.ndarray, n_rays: int = 3, threads=None) -> tuple[np.ndarray, int]:
+        """Winding numbers (N,) float64 of the open mesh, and how many needed full exactness."""
+        closed = ray_winding_numbers(self.scene, self.normals, points, n_rays, threads)
+        w = closed - self.patches_winding(points)
+        amb = np.flatnonzero(np.abs(w - WINDING_INSIDE_THRESHOLD) < self.MARGIN)
+        if len(amb):
+            w[amb] = closed[amb] - self.patches_winding(points[amb], all_exact=True)
+        return w, int(len(amb))
