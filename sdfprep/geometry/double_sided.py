@@ -233,7 +233,7 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[i
     caster = _make_caster(config.backend, vn, f)
     n_tri = len(f)
     res = config.resolution
-    pix = (np.arange(res, dtype=np.float64) + 0.5) / res * 2.0 - 1.0
+    pix32 = ((np.arange(res, dtype=np.float64) + 0.5) / res * 2.0 - 1.0).astype(np.float32)
 
     first_side = np.zeros(n_tri, np.int8)  # 0 unseen, +1 front (normal to camera), -1 back
     bad = np.zeros(n_tri, bool)
@@ -248,11 +248,14 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[i
         rows = _pixel_range(pv.min(), pv.max(), res)
         if cols is None or rows is None:
             continue
-        gx, gy = np.meshgrid(pix[cols[0]:cols[1]], pix[rows[0]:rows[1]])
-        origins = np.empty((gx.size, 3), np.float32)
-        origins[:] = view * DOUBLE_SIDED_CAMERA_DISTANCE
-        origins += gx.reshape(-1, 1).astype(np.float32) * e1.astype(np.float32)
-        origins += gy.reshape(-1, 1).astype(np.float32) * e2.astype(np.float32)
+        # origins = camera + x e1 + y e2, as one small float32 matrix product
+        gx, gy = np.meshgrid(pix32[cols[0]:cols[1]], pix32[rows[0]:rows[1]])
+        grid = np.empty((gx.size, 3), np.float32)
+        grid[:, 0] = gx.reshape(-1)
+        grid[:, 1] = gy.reshape(-1)
+        grid[:, 2] = 1.0
+        basis = np.stack([e1, e2, view * DOUBLE_SIDED_CAMERA_DISTANCE]).astype(np.float32)
+        origins = grid @ basis
         # Contiguous copies: the native casters read raw buffers.
         directions = np.empty_like(origins)
         directions[:] = direction
