@@ -1,0 +1,105 @@
+"""What a dataset reader hands to the build pipeline: one hand-object sample record.
+
+Data flows one way: a reader (ObMan, DexYCB) turns the dataset's files into
+:class:`HandObjectSample` records; the pipeline moves them to the wrist frame, filters, samples
+and writes shards. Readers are small picklable objects (paths and options only), so a worker
+process receives the reader and a list of sample ids, never meshes.
+
+Frames and units of every array in a record: **camera frame, OpenCV convention** (x right,
+y down, z forward), **metres** (ObMan's Blender frame is converted by the reader).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence
+
+import numpy as np
+
+
+@dataclass
+class HandObjectSample:
+    """One hand-object sample, posed in the camera frame (OpenCV axes, metres).
+
+    Attributes
+    ----------
+    sample_id : str
+        The dataset's id for the sample (ObMan: 8-digit frame stem; DexYCB: 8-digit toolkit
+        index), unique within (dataset, split).
+    dataset, split : str
+    hand_vertices : (778, 3) float64
+        MANO-topology hand vertices, camera frame, metres.
+    hand_faces : (1552, 3) int64
+        MANO faces (first 1538, in the model's order) plus the 14-triangle wrist cap.
+    hand_joints : (21, 3) float64
+        Joints in the datasets' order (0 wrist, thumb MCP..tip, index, middle, ring, little),
+        camera frame, metres. Joint 0 defines the wrist frame.
+    hand_side : str
+        "right" or "left".
+    hand_face_labels : (1552, 2) int8
+        Per-face part labels [coarse 0-5, fine 0-15] (see :func:`sdfprep.mano.hand_part_labels`).
+    mano_pose : (48,) float64
+        Axis-angle: global rotation in the camera frame, then 15 joints (absolute, mean
+        included), radians.
+    mano_betas : (10,) float64
+        Shape coefficients.
+    mano_fit_error : float
+        RMS vertex residual (metres) when the pose was recovered by fitting (ObMan); 0 when
+        the pose is the dataset's own (DexYCB).
+    object_vertices : (V, 3) float64
+        Object mesh posed in the camera frame, metres.
+    object_faces : (F, 3) int64
+    object_rest_vertices : (V, 3) float64
+        The same mesh in its model frame (as stored in the dataset's model file): content-
+        identical across samples that share the model, so per-model work (the double-sided
+        test) is cached on it.
+    object_transform : (4, 4) float64
+        Model frame -> camera frame (may include scale): ``v_cam = T @ [v_rest; 1]``.
+    object_model_id : str
+        Stable id of the object model ("shapenet/<synset>/<model>", "ycb/<name>").
+    camera_intrinsics : (3, 3) float64
+        Pixel intrinsics of ``image``.
+    image : bytes or None
+        Encoded image (JPEG/PNG bytes as stored, or the crop training uses).
+    image_path : str
+        Where the image came from (relative to the dataset root).
+    extra : dict
+        Dataset-specific scalars and small arrays kept as metadata (JSON-serialisable values
+        or numpy arrays).
+    """
+
+    sample_id: str
+    dataset: str
+    split: str
+    hand_vertices: np.ndarray
+    hand_faces: np.ndarray
+    hand_joints: np.ndarray
+    hand_side: str
+    hand_face_labels: np.ndarray
+    mano_pose: np.ndarray
+    mano_betas: np.ndarray
+    mano_fit_error: float
+    object_vertices: np.ndarray
+    object_faces: np.ndarray
+    object_rest_vertices: np.ndarray
+    object_transform: np.ndarray
+    object_model_id: str
+    camera_intrinsics: np.ndarray
+    image: bytes | None = None
+    image_path: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+class SampleReader(Protocol):
+    """What the build pipeline needs from a dataset reader (picklable: paths and options)."""
+
+    dataset: str
+    split: str
+
+    def sample_ids(self) -> Sequence[str]:
+        """All sample ids of the split, in the dataset's canonical order."""
+
+    def load(self, sample_id: str, with_image: bool = True) -> HandObjectSample:
+        """Read one sample. Raises :class:`~sdfprep.errors.DatasetError` (naming the sample
+        and the file) for missing/corrupt inputs, :class:`~sdfprep.errors.MeshError` for an
+        unusable mesh."""
