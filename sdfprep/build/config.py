@@ -1,0 +1,103 @@
+"""Build configuration: everything that changes the output, frozen and hashed.
+
+The resolved config is written (as JSON, with its sha256) into every shard and into the
+manifest, so an output directory says exactly how it was made, and a rerun with a different
+config refuses to mix with it (unless told to overwrite).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+
+from ..errors import ConfigError
+from ..geometry.double_sided import DoubleSidedConfig
+from ..geometry.sampling import SamplingConfig
+
+#: On-disk format version of shards and manifest (bump on incompatible change).
+FORMAT_VERSION = 1
+
+COMPRESSIONS = ("gzip", "lzf", "none")
+PRECISIONS = ("1um", "float32", "float16")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """How samples are built and stored (independent of the dataset's paths).
+
+    Attributes
+    ----------
+    seed : int
+        Base seed; each sample's generator is seeded from (seed, dataset, split, sample id),
+        so a sample's points do not depend on worker count, shard or --limit.
+    shard_size : int
+        Input samples per shard (kept ones are written; rejected/failed are recorded).
+    compression : {"gzip", "lzf", "none"}
+        HDF5 filter for the point arrays (with byte shuffle).
+    compression_level : int
+        gzip level 1-9.
+    precision : {"1um", "float32", "float16"}
+        How point coordinates and SDFs are stored. "1um" (default): float32 rounded to
+        1e-6 m by HDF5's scale-offset filter (error <= 1 um, ~0.56 MB per sample);
+        "float32": lossless (~0.77 MB); "float16": ~1e-4 m resolution (~0.43 MB).
+    embed_images : bool
+        Store the sample's image bytes in the shard.
+    contact_threshold : float or None
+        Reject samples whose hand-object distance exceeds this (metres); None = no filter.
+    contact_rule : {"mesh", "vertex"}
+        Which distance the contact filter uses: mesh-to-mesh (python-fcl) or vertex-to-vertex.
+    reject_double_sided : bool
+        Drop samples whose object (or hand) fails the double-sided test.
+    sampling, double_sided : configs of the engine.
+    """
+
+    seed: int = 0
+    shard_size: int = 256
+    compression: str = "gzip"
+    compression_level: int = 4
+    precision: str = "1um"
+    embed_images: bool = True
+    contact_threshold: float | None = None
+    contact_rule: str = "mesh"
+    reject_double_sided: bool = True
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    double_sided: DoubleSidedConfig = field(default_factory=DoubleSidedConfig)
+
+    def __post_init__(self):
+        if self.shard_size < 1:
+            raise ConfigError(f"shard size must be >= 1, got {self.shard_size}")
+        if self.compression not in COMPRESSIONS:
+            raise ConfigError(f"compression must be one of {COMPRESSIONS}, got {self.compression!r}")
+        if not 1 <= self.compression_level <= 9:
+            raise ConfigError(f"compression level must be 1-9, got {self.compression_level}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.contact_rule not in ("mesh", "vertex"):
+            raise ConfigError(f"contact rule must be 'mesh' or 'vertex', got {self.contact_rule!r}")
+        if self.contact_threshold is not None and self.contact_threshold < 0:
+            raise ConfigError("contact threshold must be >= 0 metres")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["sampling"]["noise_sigmas"] = list(self.sampling.noise_sigmas)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BuildConfig":
+        d = dict(d)
+        sampling = SamplingConfig(**{**d.pop("sampling"),})
+        double_sided = DoubleSidedConfig(**d.pop("double_sided"))
+        return cls(sampling=sampling, double_sided=double_sided, **d)
+
+
+def config_hash(payload: dict) -> str:
+    """sha256 of a JSON document with sorted keys (stable across runs and machines)."""
+    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def sample_seed(base_seed: int, dataset: str, split: str, sample_id: str) -> int:
+    """Seed of one sample's generator: a hash of (base seed, dataset, split, sample id)."""
+    h = hashlib.sha256(f"{base_seed}/{dataset}/{split}/{sample_id}".encode()).digest()
+    return int.from_bytes(h[:8], "little")

@@ -1,0 +1,162 @@
+"""One sample through the pipeline: wrist frame, filters, sampling, the arrays a shard stores.
+
+Frames: the reader gives camera-frame meshes (OpenCV axes, metres); everything stored is in
+the **wrist frame**: origin at MANO joint 0 (the wrist), camera axes, metres. Signed distances
+are in metres, negative inside.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..geometry.contact import contact_measures
+from ..geometry.double_sided import DoubleSidedCache, DoubleSidedResult
+from ..geometry.sampling import NOISE_UNIFORM, SOURCE_HAND, SOURCE_OBJECT, sample_sdf
+from ..geometry.signed import MeshSDF
+from ..datasets.base import HandObjectSample
+from .config import BuildConfig, sample_seed
+
+log = logging.getLogger(__name__)
+
+#: Order of the four point blocks of a sample in a shard.
+BLOCKS = ("hand_pos", "hand_neg", "obj_pos", "obj_neg")
+
+
+@dataclass
+class SampleOutcome:
+    """What processing one input sample produced.
+
+    ``status`` is "kept" (``arrays`` and ``meta`` hold the data), "rejected" (a filter said
+    no; ``reason`` says which and why) or "failed" (an error; ``reason`` is the message).
+    """
+
+    sample_id: str
+    status: str
+    reason: str = ""
+    arrays: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def _rotation_scale(T: np.ndarray) -> tuple[np.ndarray, float]:
+    """Closest rotation (polar decomposition) and isotropic scale of a 4x4's linear part."""
+    A = T[:3, :3]
+    u, s, vt = np.linalg.svd(A)
+    R = u @ vt
+    if np.linalg.det(R) < 0:  # reflection: keep a proper rotation, report via det sign
+        u[:, -1] *= -1
+        R = u @ vt
+    return R, float(np.cbrt(abs(np.linalg.det(A))))
+
+
+def _ds_record(result: DoubleSidedResult | None) -> list[float]:
+    if result is None:
+        return [0.0, 0.0, 0.0]  # proven (closed, outward): no back face is visible
+    return [result.wrong_obs_ratio, result.bad_tri_ratio, 1.0]
+
+
+def process_sample(sample: HandObjectSample, config: BuildConfig,
+                   ds_cache: DoubleSidedCache, threads: int | None = None) -> SampleOutcome:
+    """Filter and sample one hand-object pair; see :class:`SampleOutcome`.
+
+    Raises whatever the geometry raises for unusable meshes (the caller records failures).
+    """
+    t0 = time.perf_counter()
+    wrist = np.asarray(sample.hand_joints[0], np.float64)
+    hand_v = sample.hand_vertices - wrist
+    obj_v = sample.object_vertices - wrist
+    hand = MeshSDF(hand_v, sample.hand_faces, name=f"{sample.sample_id} hand")
+    obj = MeshSDF(obj_v, sample.object_faces, name=f"{sample.sample_id} object")
+
+    # Double-sided test. The object is tested on its rest mesh (cached per model). A closed,
+    # outward-oriented hand cannot show a back face to any outside ray (the first crossing
+    # from outside always enters the solid), so it passes by proof without casting rays.
+    obj_ds = ds_cache.test(sample.object_rest_vertices, sample.object_faces,
+                           name=sample.object_model_id)
+    hand_ds = None
+    if not hand.topology.is_outward:
+        hand_ds = ds_cache.test(hand_v, sample.hand_faces, name=f"{sample.sample_id} hand")
+    contact = contact_measures(hand_v, sample.hand_faces, obj_v, sample.object_faces,
+                               hand_sdf=hand, object_sdf=obj, threads=threads)
+    meta = {
+        "double_sided_object": _ds_record(obj_ds),
+        "double_sided_hand": _ds_record(hand_ds),
+        "contact": [contact.mesh_distance, contact.vertex_distance, float(contact.intersecting),
+                    contact.penetration_depth, contact.object_penetration_depth],
+    }
+    if config.reject_double_sided:
+        for name, res in (("object", obj_ds), ("hand", hand_ds)):
+            if res is not None and res.rejected:
+                return SampleOutcome(sample.sample_id, "rejected",
+                                     f"double_sided_{name}: {res.reason}", meta=meta,
+                                     seconds=time.perf_counter() - t0)
+    if config.contact_threshold is not None:
+        d = contact.mesh_distance if config.contact_rule == "mesh" else contact.vertex_distance
+        if d > config.contact_threshold:
+            return SampleOutcome(
+                sample.sample_id, "rejected",
+                f"no_contact: {config.contact_rule} distance {d * 1e3:.2f} mm > "
+                f"{config.contact_threshold * 1e3:.2f} mm", meta=meta,
+                seconds=time.perf_counter() - t0)
+
+    seed = sample_seed(config.seed, sample.dataset, sample.split, sample.sample_id)
+    s = sample_sdf(hand_v, sample.hand_faces, obj_v, sample.object_faces, seed=seed,
+                   config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj)
+
+    # Four blocks (own mesh x own sign), each shuffled at build time so that training reads
+    # one contiguous window per block. Positive = own-mesh SDF > 0 (reference: s > 0 -> pos).
+    rng = np.random.Generator(np.random.PCG64(seed ^ 0x5D1F))
+    own = np.where(s.source_mesh == SOURCE_HAND, s.sdf_hand, s.sdf_obj)
+    order, sizes = [], []
+    for mesh in (SOURCE_HAND, SOURCE_OBJECT):
+        for positive in (True, False):
+            idx = np.flatnonzero((s.source_mesh == mesh) & ((own > 0) == positive))
+            idx = idx[rng.permutation(len(idx))]
+            order.append(idx)
+            sizes.append(len(idx))
+    order = np.concatenate(order)
+    labels = sample.hand_face_labels[s.hand_triangle]  # (N, 2) coarse, fine of nearest triangle
+    points = np.column_stack([s.points, s.sdf_hand, s.sdf_obj])[order]
+    point_labels = np.column_stack([labels[:, 0], labels[:, 1], s.noise_level]
+                                   ).astype(np.uint8)[order]
+
+    inside = (s.sdf_hand < 0) | (s.sdf_obj < 0)
+    radii = np.linalg.norm(s.points, axis=1)
+    R, scale = _rotation_scale(sample.object_transform)
+    centroid_cam = sample.object_vertices.mean(axis=0)
+    meta.update({
+        "block_sizes": sizes,
+        "inside_radius": float(radii[inside].max()) if inside.any() else 0.0,
+        "mesh_radius": float(max(np.linalg.norm(hand_v, axis=1).max(),
+                                 np.linalg.norm(obj_v, axis=1).max())),
+        "norm_centre": s.normalisation.centre,  # wrist frame
+        "norm_radius": s.normalisation.radius,
+        "sign_method": [s.sign_method["hand"], s.sign_method["object"]],
+        "exact_winding_points": s.exact_winding_points,
+        "joints_cam": sample.hand_joints,
+        "joints_wrist": sample.hand_joints - wrist,
+        "wrist_cam": wrist,
+        "mano_pose": sample.mano_pose,
+        "mano_betas": sample.mano_betas,
+        "mano_fit_error": sample.mano_fit_error,
+        "object_centroid_cam": centroid_cam,
+        "object_translation_wrist": centroid_cam - wrist,
+        "object_rotation": R,
+        "object_scale": scale,
+        "object_transform": sample.object_transform,
+        "camera_intrinsics": sample.camera_intrinsics,
+        "object_model_id": sample.object_model_id,
+        "image_path": sample.image_path,
+        "hand_side": sample.hand_side,
+        "extra": sample.extra,
+        "seed": seed,
+        "uniform_points": int((s.noise_level == NOISE_UNIFORM).sum()),
+    })
+    arrays = {"points": points, "hand_triangle": s.hand_triangle[order].astype(np.int16),
+              "point_labels": point_labels, "image": sample.image}
+    return SampleOutcome(sample.sample_id, "kept", "", arrays=arrays, meta=meta,
+                         seconds=time.perf_counter() - t0)

@@ -1,0 +1,401 @@
+"""Running a build: shards as units of work, resume, manifest, scale factor.
+
+Output directory::
+
+    OUT/build.json              what is being built: dataset, split, reader and build config + hash
+    OUT/shards/shard-00000.h5   samples (see docs/format.md), final once renamed from .tmp
+    OUT/shards/shard-00000.json the shard's status record: every input id, status, row, sha256
+    OUT/cache/double_sided/     per-model double-sided results (content-hashed JSON)
+    OUT/manifest.json           every input sample with status, reason, shard, row; shard hashes
+    OUT/scale_factors.json      the dataset's scale factor and its per-sample distribution
+
+The unit of work is a shard: a fixed, contiguous chunk of the split's ids (``shard_size``
+of them), so the assignment is deterministic and a rerun knows exactly which shards are done.
+A task receives the (picklable) reader, the config and the ids; it writes the shard and its
+record and returns the record: no meshes cross process boundaries. A rerun verifies each
+finished shard (record present, same config hash and ids, file sha256 matches) and rebuilds only
+the others; stale ``.tmp`` files are removed.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..errors import ConfigError, SdfprepError
+from ..geometry.double_sided import DoubleSidedCache
+from ..shards import ShardWriter, file_sha256
+from ..threads import pin_threads
+from .config import FORMAT_VERSION, BuildConfig, config_hash
+from .process import SampleOutcome, process_sample
+
+log = logging.getLogger(__name__)
+
+_worker_caches: dict[str, DoubleSidedCache] = {}
+
+
+def _worker_init(threads: int) -> None:
+    pin_threads(threads)
+
+
+@dataclass
+class BuildReport:
+    """Summary of a build run (also what ``manifest.json`` aggregates)."""
+
+    out_dir: str
+    total: int
+    kept: int
+    rejected: dict
+    failed: int
+    shards_built: int
+    shards_reused: int
+    scale_factor: float | None
+    seconds: float
+    failures: list = field(default_factory=list)
+
+    @property
+    def n_rejected(self) -> int:
+        return int(sum(self.rejected.values()))
+
+
+def shard_name(index: int) -> str:
+    return f"shard-{index:05d}"
+
+
+def _reason_key(reason: str) -> str:
+    return reason.split(":", 1)[0] if reason else ""
+
+
+def _write_json(path: Path, payload) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir: str,
+                chash: str, threads: int | None = 1) -> dict:
+    """Build one shard (runs in a worker process). Returns the shard's status record."""
+    out = Path(out_dir)
+    cache_dir = str(out / "cache" / "double_sided")
+    cache = _worker_caches.get(cache_dir)
+    if cache is None:
+        cache = _worker_caches[cache_dir] = DoubleSidedCache(cache_dir, config.double_sided)
+    shard_path = out / "shards" / f"{shard_name(index)}.h5"
+    attrs = {"dataset": reader.dataset, "split": reader.split, "shard_index": index,
+             "config_json": json.dumps(config.to_dict(), sort_keys=True), "config_hash": chash}
+    writer = ShardWriter(shard_path, attrs, precision=config.precision,
+                         compression=config.compression,
+                         compression_level=config.compression_level)
+    entries = []
+    try:
+        for sid in ids:
+            t0 = time.perf_counter()
+            try:
+                sample = reader.load(sid, with_image=config.embed_images)
+                outcome = process_sample(sample, config, cache, threads=threads)
+            except SdfprepError as exc:
+                outcome = SampleOutcome(sid, "failed", str(exc))
+            except Exception as exc:  # a bug or an unexpected input: record it, go on
+                log.debug("sample %s failed", sid, exc_info=True)
+                outcome = SampleOutcome(sid, "failed", f"{type(exc).__name__}: {exc}")
+            outcome.seconds = outcome.seconds or (time.perf_counter() - t0)
+            row = writer.add(outcome) if outcome.status == "kept" else -1
+            m = outcome.meta
+            entries.append({
+                "id": sid, "status": outcome.status, "reason": outcome.reason, "row": row,
+                "seconds": round(outcome.seconds, 4),
+                "inside_radius": m.get("inside_radius"), "mesh_radius": m.get("mesh_radius"),
+                "contact": m.get("contact"), "double_sided_object": m.get("double_sided_object"),
+            })
+            if outcome.status != "kept":
+                log.info("sample %s %s: %s", sid, outcome.status, outcome.reason)
+        digest = writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    record = {"shard_index": index, "file": f"shards/{shard_name(index)}.h5", "sha256": digest,
+              "bytes": shard_path.stat().st_size, "config_hash": chash, "ids": list(ids),
+              "samples": entries, "sdfprep_version": __version__}
+    _write_json(out / "shards" / f"{shard_name(index)}.json", record)
+    return record
+
+
+def _valid_record(out: Path, index: int, ids: list[str], chash: str, verify: bool) -> dict | None:
+    rec_path = out / "shards" / f"{shard_name(index)}.json"
+    if not rec_path.exists():
+        return None
+    try:
+        rec = json.loads(rec_path.read_text())
+    except (OSError, ValueError):
+        log.warning("shard record %s is unreadable; rebuilding the shard", rec_path)
+        return None
+    if rec.get("config_hash") != chash or rec.get("ids") != list(ids):
+        return None
+    h5 = out / rec["file"]
+    if not h5.exists():
+        return None
+    if verify and file_sha256(h5) != rec.get("sha256"):
+        log.warning("shard %s does not match its recorded hash; rebuilding it", h5)
+        return None
+    return rec
+
+
+def _chunks(ids: list[str], size: int) -> list[list[str]]:
+    return [ids[i:i + size] for i in range(0, len(ids), size)]
+
+
+def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: int | None = None,
+              overwrite: bool = False, verify: bool = True,
+              progress: Callable[[int, int, dict], None] | None = None,
+              executor: cf.Executor | None = None, reader_options: dict | None = None,
+              retries: int = 2) -> BuildReport:
+    """Build (or resume) a sharded output directory from a reader.
+
+    Parameters
+    ----------
+    reader : SampleReader
+        Picklable dataset reader (ObMan, DexYCB, ...).
+    config : BuildConfig
+    out_dir : path
+    workers : int
+        Worker processes (one native thread each); 1 runs in this process.
+    limit : int, optional
+        Only the first ``limit`` ids of the split.
+    overwrite : bool
+        Replace an output built with a different configuration (otherwise ConfigError).
+    verify : bool
+        Check finished shards' sha256 before reusing them.
+    progress : callable(done, total, counts), optional
+        Called after each shard.
+    executor : concurrent.futures.Executor, optional
+        Run shard tasks on this executor instead of a local process pool.
+    reader_options : dict, optional
+        Reader settings that change the output (hashed with the build config; paths are not).
+    retries : int
+        How many times a shard whose worker died is resubmitted.
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    (out / "shards").mkdir(parents=True, exist_ok=True)
+    (out / "cache" / "double_sided").mkdir(parents=True, exist_ok=True)
+    ids = list(reader.sample_ids())
+    if limit is not None:
+        ids = ids[:limit]
+    identity = {"format_version": FORMAT_VERSION, "dataset": reader.dataset,
+                "split": reader.split, "config": config.to_dict(),
+                "reader_options": reader_options or {}}
+    chash = config_hash(identity)
+    build_json = out / "build.json"
+    if build_json.exists():
+        old = json.loads(build_json.read_text())
+        if old.get("config_hash") != chash:
+            if not overwrite:
+                raise ConfigError(
+                    f"{out} holds a build with another configuration (hash "
+                    f"{old.get('config_hash', '?')[:12]} != {chash[:12]}); use a new output "
+                    f"directory or --overwrite to replace it")
+            log.warning("overwriting %s (configuration changed)", out)
+            for p in (out / "shards").iterdir():
+                p.unlink()
+    _write_json(build_json, {**identity, "config_hash": chash, "sdfprep_version": __version__,
+                             "reader": getattr(reader, "describe", lambda: {})()})
+    for stale in (out / "shards").glob("*.tmp*"):
+        stale.unlink()
+
+    chunks = _chunks(ids, config.shard_size)
+    records: dict[int, dict] = {}
+    todo = []
+    for k, chunk in enumerate(chunks):
+        rec = _valid_record(out, k, chunk, chash, verify)
+        if rec is not None:
+            records[k] = rec
+        else:
+            todo.append(k)
+    reused = len(records)
+    done = sum(len(r["ids"]) for r in records.values())
+    log.info("%s %s: %d samples in %d shards (%d reused, %d to build), %d worker(s)",
+             reader.dataset, reader.split, len(ids), len(chunks), reused, len(todo), workers)
+    counts = _count(records.values())
+    if progress:
+        progress(done, len(ids), counts)
+
+    def finished(rec):
+        nonlocal done, counts
+        records[rec["shard_index"]] = rec
+        done += len(rec["ids"])
+        counts = _count(records.values())
+        if progress:
+            progress(done, len(ids), counts)
+
+    failed_shards: dict[int, str] = {}
+    if todo:
+        if executor is None and workers <= 1:
+            for k in todo:
+                try:
+                    finished(build_shard(reader, config, k, chunks[k], str(out), chash))
+                except (OSError, SdfprepError) as exc:  # e.g. the disk is full
+                    failed_shards[k] = f"shard failed: {type(exc).__name__}: {exc}"
+                    log.error("shard %d failed: %s", k, exc)
+        else:
+            failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash, workers,
+                                          executor, finished, retries)
+
+    # Shards that could not be written: every sample of theirs is failed, with the reason.
+    for k, why in failed_shards.items():
+        records[k] = {"shard_index": k, "file": None, "sha256": None, "bytes": 0,
+                      "config_hash": chash, "ids": chunks[k], "unfinished": True,
+                      "samples": [{"id": s, "status": "failed", "reason": why, "row": -1}
+                                  for s in chunks[k]]}
+    report = _write_manifest(out, reader, records, len(chunks), chash, identity)
+    report.shards_built = len(todo) - len(failed_shards)
+    report.shards_reused = reused
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def _run_parallel(reader, config, chunks, todo, out, chash, workers, executor, finished,
+                  retries) -> dict[int, str]:
+    """Shard tasks on a process pool (or a given executor), bounded in flight, with retries."""
+    failed: dict[int, str] = {}
+    attempts = {k: 0 for k in todo}
+    pending = list(todo)
+    own_pool = executor is None
+    while pending:
+        pool = executor or cf.ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                                  initargs=(1,))
+        broken = False
+        in_flight: dict[cf.Future, int] = {}
+        queue = list(pending)
+        pending = []
+        try:
+            while queue or in_flight:
+                while queue and len(in_flight) < 2 * max(1, workers):
+                    k = queue.pop(0)
+                    attempts[k] += 1
+                    in_flight[pool.submit(build_shard, reader, config, k, chunks[k], out, chash)] = k
+                done_set, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
+                for fut in done_set:
+                    k = in_flight.pop(fut)
+                    try:
+                        finished(fut.result())
+                    except cf.process.BrokenProcessPool as exc:
+                        broken = True
+                        if attempts[k] <= retries:
+                            pending.append(k)
+                        else:
+                            failed[k] = f"shard failed: worker died ({exc})"
+                    except (OSError, SdfprepError) as exc:
+                        failed[k] = f"shard failed: {type(exc).__name__}: {exc}"
+                        log.error("shard %d failed: %s", k, exc)
+                if broken:
+                    # every other in-flight task of a broken pool is lost too: resubmit
+                    for k in in_flight.values():
+                        if attempts[k] <= retries:
+                            pending.append(k)
+                        else:
+                            failed[k] = "shard failed: worker died"
+                    pending.extend(queue)
+                    log.warning("a worker process died; restarting the pool for %d shard(s)",
+                                len(pending))
+                    break
+        finally:
+            if own_pool:
+                pool.shutdown(wait=not broken, cancel_futures=True)
+        if not broken:
+            break
+    return failed
+
+
+def _count(records) -> dict:
+    c = {"kept": 0, "rejected": 0, "failed": 0}
+    for r in records:
+        for s in r["samples"]:
+            c[s["status"]] += 1
+    return c
+
+
+def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
+                    identity: dict) -> BuildReport:
+    cols = {k: [] for k in ("id", "status", "reason", "shard", "row", "inside_radius",
+                            "mesh_radius", "seconds")}
+    rejected: dict[str, int] = {}
+    failures = []
+    shards = []
+    for k in range(n_chunks):
+        rec = records[k]
+        if rec.get("file"):
+            shards.append({"index": k, "file": rec["file"], "sha256": rec["sha256"],
+                           "bytes": rec["bytes"],
+                           "samples": sum(s["status"] == "kept" for s in rec["samples"])})
+        for s in rec["samples"]:
+            cols["id"].append(s["id"])
+            cols["status"].append(s["status"])
+            cols["reason"].append(s["reason"])
+            cols["shard"].append(k if s["status"] == "kept" else -1)
+            cols["row"].append(s["row"])
+            cols["inside_radius"].append(s.get("inside_radius"))
+            cols["mesh_radius"].append(s.get("mesh_radius"))
+            cols["seconds"].append(s.get("seconds"))
+            if s["status"] == "rejected":
+                key = _reason_key(s["reason"])
+                rejected[key] = rejected.get(key, 0) + 1
+            elif s["status"] == "failed":
+                failures.append((s["id"], s["reason"]))
+    kept = cols["status"].count("kept")
+    radii = np.array([r for r, st in zip(cols["inside_radius"], cols["status"])
+                      if st == "kept" and r], float)
+    scale = scale_summary(radii, np.array([r for r, st in zip(cols["mesh_radius"], cols["status"])
+                                           if st == "kept" and r], float))
+    manifest = {
+        "format": "sdfprep-manifest", "format_version": FORMAT_VERSION,
+        "sdfprep_version": __version__, "dataset": reader.dataset, "split": reader.split,
+        "config_hash": chash, "config": identity["config"],
+        "counts": {"total": len(cols["id"]), "kept": kept, "rejected": rejected,
+                   "failed": len(failures)},
+        "scale_factor": scale.get("scale_factor"),
+        "shards": shards, "samples": cols,
+    }
+    _write_json(out / "manifest.json", manifest)
+    _write_json(out / "scale_factors.json", {"dataset": reader.dataset, "split": reader.split,
+                                             **scale})
+    return BuildReport(str(out), len(cols["id"]), kept, rejected, len(failures), 0, 0,
+                       scale.get("scale_factor"), 0.0, failures)
+
+
+def scale_summary(inside_radii: np.ndarray, mesh_radii: np.ndarray) -> dict:
+    """The dataset scale factor (AlignSDF ``SdfScaleFactor``) and its per-sample distribution.
+
+    Definition (AlignSDF's author): the inverse of the largest distance from the wrist of
+    any point inside the hand or the object, over the whole split. ``inside_radii`` are the
+    per-sample maxima over sampled inside points (metres); ``mesh_radii`` the per-sample
+    maxima over hand and object vertices, an upper bound that does not depend on sampling.
+    """
+    if len(inside_radii) == 0:
+        return {"scale_factor": None, "samples": 0,
+                "definition": "1 / max distance from the wrist of a point inside hand or object"}
+    per_sample = 1.0 / inside_radii
+    return {
+        "scale_factor": float(1.0 / inside_radii.max()),
+        "max_inside_radius_m": float(inside_radii.max()),
+        "samples": int(len(inside_radii)),
+        "definition": "1 / max over kept samples of the largest distance from the wrist "
+                      "(MANO joint 0) of a sampled point with sdf_hand < 0 or sdf_obj < 0",
+        # the dataset factor is the minimum of the per-sample factors 1 / r_i
+        "per_sample_scale_quantiles": {f"q{q:g}": float(np.quantile(per_sample, q))
+                                       for q in (0.0, 0.001, 0.01, 0.1, 0.5, 0.9, 1.0)},
+        "per_sample_inside_radius_m": {"min": float(inside_radii.min()),
+                                       "median": float(np.median(inside_radii)),
+                                       "max": float(inside_radii.max())},
+        "mesh_vertex_scale_factor": float(1.0 / mesh_radii.max()) if len(mesh_radii) else None,
+    }
