@@ -1,0 +1,211 @@
+"""What a build produced: counts per filter, SDF distributions, scale factor, bytes, time.
+
+Reads only the output directory (``manifest.json``, ``scale_factors.json`` and the shards).
+SDF histograms are computed from an evenly spaced subset of kept samples (``max_samples``),
+so stats stay fast on a full dataset; the subset size is reported.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DatasetError
+from .shards import BLOCKS, file_sha256, open_shard
+
+log = logging.getLogger(__name__)
+
+#: Histogram bin edges for SDF values, metres.
+SDF_BINS = np.linspace(-0.05, 0.15, 81)
+
+
+def load_manifest(out_dir) -> dict:
+    path = Path(out_dir) / "manifest.json"
+    if not path.exists():
+        raise DatasetError(f"{out_dir}: no manifest.json (not an sdfprep build, or unfinished)")
+    try:
+        return json.loads(path.read_text())
+    except ValueError as exc:
+        raise DatasetError(f"{path}: unreadable manifest ({exc})") from exc
+
+
+def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
+    """Statistics of a build output directory.
+
+    Parameters
+    ----------
+    out_dir : path
+    max_samples : int
+        Kept samples read for the SDF histograms (evenly spaced over the build).
+    check : bool
+        Also verify the output (see :func:`check_output`); the result is under "check".
+    """
+    out = Path(out_dir)
+    m = load_manifest(out)
+    cols = m["samples"]
+    status = np.asarray(cols["status"])
+    kept = status == "kept"
+    reasons: dict[str, int] = {}
+    examples: dict[str, str] = {}
+    for st, r in zip(cols["status"], cols["reason"]):
+        if st == "kept":
+            continue
+        key = f"{st}: {r.split(':', 1)[0]}" if st == "rejected" else "failed"
+        reasons[key] = reasons.get(key, 0) + 1
+        examples.setdefault(key, r)
+    shard_bytes = sum(s["bytes"] for s in m["shards"])
+    n_kept = int(kept.sum())
+    secs = np.array([s for s in cols["seconds"] if s is not None], float)
+
+    block_totals = np.zeros(4, np.int64)
+    hist = {"sdf_hand": np.zeros(len(SDF_BINS) - 1, np.int64),
+            "sdf_obj": np.zeros(len(SDF_BINS) - 1, np.int64)}
+    sign_methods: dict[str, int] = {}
+    kept_rows = [(s, r) for s, r, st in zip(cols["shard"], cols["row"], cols["status"])
+                 if st == "kept"]
+    pick = set(np.linspace(0, len(kept_rows) - 1, min(max_samples, len(kept_rows))).astype(int)
+               ) if kept_rows else set()
+    picked = [kept_rows[i] for i in sorted(pick)]
+    by_shard: dict[int, list[int]] = {}
+    for s, r in picked:
+        by_shard.setdefault(s, []).append(r)
+    shard_files = {s["index"]: out / s["file"] for s in m["shards"]}
+    for s in m["shards"]:
+        with open_shard(out / s["file"]) as f:
+            off = f["point_offsets"][:]
+            if len(off):
+                block_totals += (off[:, 1:] - off[:, :-1]).sum(axis=0)
+            for a, b in f["samples/sign_method"][:]:
+                key = f"hand {a.decode()}, object {b.decode()}"
+                sign_methods[key] = sign_methods.get(key, 0) + 1
+    for s, rows in by_shard.items():
+        with open_shard(shard_files[s]) as f:
+            for r in rows:
+                a, b = f["point_offsets"][r][[0, 4]]
+                p = f["points"][int(a):int(b)].astype(np.float64)
+                hist["sdf_hand"] += np.histogram(np.clip(p[:, 3], SDF_BINS[0], SDF_BINS[-1]),
+                                                 SDF_BINS)[0]
+                hist["sdf_obj"] += np.histogram(np.clip(p[:, 4], SDF_BINS[0], SDF_BINS[-1]),
+                                                SDF_BINS)[0]
+    scale = {}
+    sf = out / "scale_factors.json"
+    if sf.exists():
+        scale = json.loads(sf.read_text())
+    result = {
+        "out_dir": str(out), "dataset": m["dataset"], "split": m["split"],
+        "sdfprep_version": m["sdfprep_version"], "config_hash": m["config_hash"],
+        "counts": {"total": len(status), "kept": n_kept,
+                   "rejected": int((status == "rejected").sum()),
+                   "failed": int((status == "failed").sum())},
+        "reasons": reasons, "reason_examples": examples,
+        "points": {name: int(n) for name, n in zip(BLOCKS, block_totals)},
+        "points_per_sample": float(block_totals.sum() / n_kept) if n_kept else 0.0,
+        "sign_methods": sign_methods,
+        "sdf_histogram": {"bin_edges_m": SDF_BINS.tolist(),
+                          "sdf_hand": hist["sdf_hand"].tolist(),
+                          "sdf_obj": hist["sdf_obj"].tolist(),
+                          "from_samples": len(picked)},
+        "scale": scale,
+        "bytes": {"shards": int(shard_bytes), "shards_count": len(m["shards"]),
+                  "per_kept_sample": float(shard_bytes / n_kept) if n_kept else 0.0},
+        "seconds_per_sample": ({"mean": float(secs.mean()), "median": float(np.median(secs)),
+                                "max": float(secs.max())} if len(secs) else {}),
+    }
+    if "filter_chain" in m:
+        result["filter_chain"] = m["filter_chain"]
+    if check:
+        result["check"] = check_output(out, m)
+    return result
+
+
+def check_output(out_dir, manifest: dict | None = None) -> dict:
+    """Verify an output directory: every shard opens, its hash matches the manifest, counts add
+    up, every input sample appears exactly once, and nothing is left half-written.
+
+    Returns
+    -------
+    dict
+        {"ok": bool, "problems": [str, ...], "shards_checked": int}
+    """
+    out = Path(out_dir)
+    m = manifest or load_manifest(out)
+    problems = []
+    cols = m["samples"]
+    ids = cols["id"]
+    if len(set(ids)) != len(ids):
+        problems.append(f"{len(ids) - len(set(ids))} sample ids appear more than once")
+    kept_per_shard: dict[int, list[int]] = {}
+    for sid, st, shard, row, reason in zip(ids, cols["status"], cols["shard"], cols["row"],
+                                           cols["reason"]):
+        if st not in ("kept", "rejected", "failed"):
+            problems.append(f"sample {sid}: unknown status {st!r}")
+        elif st == "kept":
+            kept_per_shard.setdefault(shard, []).append(row)
+        elif not reason:
+            problems.append(f"sample {sid}: {st} without a reason")
+    for s in m["shards"]:
+        path = out / s["file"]
+        if not path.exists():
+            problems.append(f"{s['file']}: missing")
+            continue
+        if file_sha256(path) != s["sha256"]:
+            problems.append(f"{s['file']}: sha256 does not match the manifest")
+            continue
+        try:
+            with open_shard(path) as f:
+                n = int(f.attrs["n_samples"])
+                stored = [x.decode() for x in f["samples/sample_id"][:]]
+                if f["point_offsets"].shape[0] != n or (
+                        n and int(f["point_offsets"][-1, -1]) != f["points"].shape[0]):
+                    problems.append(f"{s['file']}: point offsets inconsistent")
+        except (DatasetError, OSError, KeyError) as exc:
+            problems.append(f"{s['file']}: {exc}")
+            continue
+        rows = sorted(kept_per_shard.get(s["index"], []))
+        if rows != list(range(n)):
+            problems.append(f"{s['file']}: holds {n} samples, manifest lists rows {rows[:5]}...")
+        manifest_ids = [i for i, st, sh in zip(ids, cols["status"], cols["shard"])
+                        if st == "kept" and sh == s["index"]]
+        if sorted(manifest_ids) != sorted(stored):
+            problems.append(f"{s['file']}: sample ids differ from the manifest")
+    for tmp in (out / "shards").glob("*.tmp*"):
+        problems.append(f"{tmp.relative_to(out)}: leftover temporary file")
+    c = m["counts"]
+    n_rej = sum(c["rejected"].values()) if isinstance(c["rejected"], dict) else c["rejected"]
+    if c["kept"] + n_rej + c["failed"] != c["total"] or c["total"] != len(ids):
+        problems.append("manifest counts do not add up")
+    return {"ok": not problems, "problems": problems, "shards_checked": len(m["shards"])}
+
+
+def plot_stats(stats: dict, path) -> None:
+    """Write a PNG with the SDF histograms and the per-sample scale distribution."""
+    from ._optional import require
+
+    require("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = stats["sdf_histogram"]
+    edges = np.asarray(h["bin_edges_m"]) * 1e3
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    for name in ("sdf_hand", "sdf_obj"):
+        axes[0].stairs(h[name], edges, label=name)
+    axes[0].set_xlabel("signed distance (mm), negative inside")
+    axes[0].set_ylabel(f"points ({h['from_samples']} samples)")
+    axes[0].legend()
+    counts = stats["counts"]
+    labels = ["kept"] + list(stats["reasons"])
+    values = [counts["kept"]] + list(stats["reasons"].values())
+    axes[1].barh(labels, values)
+    axes[1].set_xlabel("samples")
+    sf = stats.get("scale", {}).get("scale_factor")
+    fig.suptitle(f"{stats['dataset']} {stats['split']}: scale factor "
+                 f"{sf:.4f}" if sf else f"{stats['dataset']} {stats['split']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,191 @@
+"""The build pipeline end to end on an in-memory reader: shards, manifest, resume, workers."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdfprep.build.config import BuildConfig
+from sdfprep.build.runner import run_build
+from sdfprep.errors import ConfigError
+from sdfprep.geometry.double_sided import DoubleSidedConfig
+from sdfprep.shards import open_shard, read_sample_points
+from sdfprep.stats import check_output, compute_stats
+
+from .pipeline_fixtures import ToyReader
+
+igl = pytest.importorskip("igl", reason="libigl is the exact reference: pip install -e '.[dev]'")
+
+FAST = DoubleSidedConfig(views=20, resolution=100)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def content_hashes(out):
+    hashes = {}
+    for p in sorted(Path(out, "shards").glob("*.h5")):
+        with open_shard(p) as f:
+            hashes[p.name] = f.attrs["content_sha256"]
+    return hashes
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("build")
+    reader = ToyReader(n=9, broken=("00000006",), nan_ids=("00000012",))
+    cfg = BuildConfig(shard_size=4, double_sided=FAST)
+    report = run_build(reader, cfg, out, workers=1)
+    return out, reader, cfg, report
+
+
+def test_counts_and_reasons(built):
+    out, reader, cfg, report = built
+    m = json.loads((out / "manifest.json").read_text())
+    status = dict(zip(m["samples"]["id"], m["samples"]["status"]))
+    reason = dict(zip(m["samples"]["id"], m["samples"]["reason"]))
+    assert len(status) == 9
+    # objects cycle mug, can, mug, bowl: the open zero-thickness bowl is rejected
+    bowls = [f"{i * 3:08d}" for i in range(9) if i % 4 == 3]
+    assert all(status[b] == "rejected" for b in bowls)
+    assert all(reason[b].startswith("double_sided_object") for b in bowls)
+    assert status["00000006"] == "failed" and "truncated pickle" in reason["00000006"]
+    assert status["00000012"] == "failed" and "NaN" in reason["00000012"]
+    assert report.failed == 2 and report.kept == 9 - 2 - len(bowls)
+    assert m["counts"] == {"total": 9, "kept": report.kept,
+                           "rejected": {"double_sided_object": len(bowls)}, "failed": 2}
+    assert check_output(out)["ok"]
+
+
+def test_stored_sdf_against_exact_reference_in_wrist_frame(built):
+    out, reader, cfg, report = built
+    m = json.loads((out / "manifest.json").read_text())
+    sid = next(i for i, st in zip(m["samples"]["id"], m["samples"]["status"]) if st == "kept")
+    k = m["samples"]["id"].index(sid)
+    shard, row = m["samples"]["shard"][k], m["samples"]["row"][k]
+    sample = reader.load(sid)
+    wrist = sample.hand_joints[0]
+    with open_shard(out / f"shards/shard-{shard:05d}.h5") as f:
+        assert f["samples/sample_id"][row].decode() == sid
+        np.testing.assert_allclose(f["samples/joints_wrist"][row][0], 0.0, atol=1e-7)
+        np.testing.assert_allclose(f["samples/wrist_cam"][row], wrist)
+        blocks = read_sample_points(f, row)
+        assert f.attrs["units"] == "metres" and f.attrs["sign_convention"] == "negative_inside"
+    pts = np.vstack([b["points"] for b in blocks.values()]).astype(np.float64)
+    assert len(pts) == 40_000
+    hv, ov = sample.hand_vertices - wrist, sample.object_vertices - wrist
+    for col, (v, f) in ((3, (hv, sample.hand_faces)), (4, (ov, sample.object_faces))):
+        sq, _, _ = igl.point_mesh_squared_distance(pts[:, :3], v, f.astype(np.int64))
+        w = igl.winding_number(v, f.astype(np.int64), pts[:, :3])
+        ref = np.where(w > 0.5, -1.0, 1.0) * np.sqrt(sq)
+        # stored at 1 um precision: positions and values each rounded by <= 1e-6 m
+        far = np.abs(ref) > 1e-5
+        assert np.max(np.abs(pts[far, col] - ref[far])) <= 3e-6
+    # blocks: the exact own-mesh sign decides pos/neg (1 um rounding may store +-0)
+    assert (blocks["hand_pos"]["points"][:, 3] >= 0).all()
+    assert (blocks["hand_neg"]["points"][:, 3] <= 0).all()
+    assert (blocks["obj_pos"]["points"][:, 4] >= 0).all()
+    assert (blocks["obj_neg"]["points"][:, 4] <= 0).all()
+
+
+def test_scale_factor_matches_definition(built):
+    out, reader, cfg, report = built
+    radii = []
+    for p in sorted((out / "shards").glob("*.h5")):
+        with open_shard(p) as f:
+            for row in range(f.attrs["n_samples"]):
+                pts = np.vstack([b["points"] for b in read_sample_points(f, row).values()])
+                inside = (pts[:, 3] < 0) | (pts[:, 4] < 0)
+                radii.append(np.linalg.norm(pts[inside, :3], axis=1).max())
+    sf = json.loads((out / "scale_factors.json").read_text())
+    assert sf["scale_factor"] == pytest.approx(1.0 / max(radii), rel=1e-5)
+    assert report.scale_factor == sf["scale_factor"]
+
+
+def test_stats(built):
+    out, *_ = built
+    s = compute_stats(out, check=True)
+    assert s["check"]["ok"]
+    assert s["points_per_sample"] == 40_000
+    assert s["counts"]["failed"] == 2
+    assert sum(s["sdf_histogram"]["sdf_hand"]) == 40_000 * s["sdf_histogram"]["from_samples"]
+    assert s["bytes"]["per_kept_sample"] < 0.9e6
+
+
+def test_resume_rebuilds_only_broken_shards(built, tmp_path):
+    out, reader, cfg, _ = built
+    ref = content_hashes(out)
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    # shard 1 lost (record and file), a stale temporary, shard 2 truncated
+    (copy / "shards/shard-00001.h5").unlink()
+    (copy / "shards/shard-00001.json").unlink()
+    (copy / "shards/shard-00001.h5.tmp").write_bytes(b"half written")
+    with open(copy / "shards/shard-00002.h5", "r+b") as fh:
+        fh.truncate(1000)
+    report = run_build(reader, cfg, copy, workers=1)
+    assert report.shards_reused == 1 and report.shards_built == 2
+    assert content_hashes(copy) == ref
+    assert check_output(copy)["ok"]
+
+
+def test_changed_config_refuses_to_mix(built, tmp_path):
+    out, reader, cfg, _ = built
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    other = BuildConfig(shard_size=4, double_sided=FAST, seed=1)
+    with pytest.raises(ConfigError, match="another configuration"):
+        run_build(reader, other, copy)
+    report = run_build(reader, other, copy, overwrite=True)
+    assert report.shards_reused == 0 and check_output(copy)["ok"]
+
+
+def test_two_workers_identical_to_one(built, tmp_path):
+    out, reader, cfg, _ = built
+    run_build(reader, cfg, tmp_path / "w2", workers=2)
+    assert content_hashes(tmp_path / "w2") == content_hashes(out)
+
+
+def test_tampered_shard_is_detected(built, tmp_path):
+    out, *_ = built
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    with open(copy / "shards/shard-00000.h5", "r+b") as fh:
+        fh.seek(5000)
+        fh.write(b"\xab" * 16)
+    res = check_output(copy)
+    assert not res["ok"] and "sha256" in res["problems"][0]
+
+
+def test_killed_build_resumes_to_identical_output(built, tmp_path):
+    """SIGKILL a build in a subprocess after its first shard; the rerun completes it."""
+    out, reader, cfg, _ = built
+    target = tmp_path / "killed"
+    script = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {str(ROOT)!r})
+        from tests.pipeline_fixtures import ToyReader
+        from sdfprep.build.config import BuildConfig
+        from sdfprep.build.runner import run_build
+        from sdfprep.geometry.double_sided import DoubleSidedConfig
+        run_build(ToyReader(n=9, broken=("00000006",), nan_ids=("00000012",)),
+                  BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)),
+                  {str(target)!r}, workers=1)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 120
+    while time.time() < deadline and not (target / "shards/shard-00000.json").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (target / "shards/shard-00002.json").exists(), "build finished before the kill"
+    report = run_build(reader, cfg, target, workers=1)
+    assert report.shards_reused >= 1
+    assert content_hashes(target) == content_hashes(out)
+    assert check_output(target)["ok"]
