@@ -102,6 +102,201 @@ def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool) -> None:
             click.echo(f"{k:>20}: {val}")
 
 
+class _Progress:
+    """A progress bar on a terminal; otherwise a log line at most every 15 seconds."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self.bar = None
+        self.last = 0.0
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, done: int, total: int, counts: dict) -> None:
+        import time
+
+        text = f"kept {counts['kept']}, rejected {counts['rejected']}, failed {counts['failed']}"
+        if self.tty:
+            if self.bar is None:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, desc=self.label, unit="sample", initial=done)
+            self.bar.n = done
+            self.bar.set_postfix_str(text)
+            self.bar.refresh()
+        elif time.monotonic() - self.last > 15 or done == total:
+            self.last = time.monotonic()
+            log.info("%s: %d/%d samples (%s)", self.label, done, total, text)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def build_options(fn):
+    """Options shared by every build command (the storage and engine settings)."""
+    opts = [
+        click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+                     help="Output directory (shards, manifest, scale factors)."),
+        click.option("--workers", type=int, default=1, show_default=True,
+                     help="Worker processes, one native thread each."),
+        click.option("--limit", type=int, default=None,
+                     help="Only the first N samples of the split (default: all)."),
+        click.option("--seed", type=int, default=0, show_default=True,
+                     help="Base seed; each sample's points are seeded from it and its id."),
+        click.option("--shard-size", type=int, default=256, show_default=True,
+                     help="Input samples per shard file (the unit of resume)."),
+        click.option("--compression", type=click.Choice(["gzip", "lzf", "none"]),
+                     default="gzip", show_default=True, help="HDF5 filter of the point arrays."),
+        click.option("--precision", type=click.Choice(["1um", "float32", "float16"]),
+                     default="1um", show_default=True,
+                     help="Points and SDFs: float32 rounded to 1 um (scale-offset filter), "
+                          "lossless float32, or float16 (~0.1 mm)."),
+        click.option("--no-images", is_flag=True,
+                     help="Do not embed the images in the shards."),
+        click.option("--keep-double-sided", is_flag=True,
+                     help="Keep samples that fail the double-sided test (still recorded)."),
+        click.option("--double-sided-views", type=int, default=100, show_default=True,
+                     help="Views of the double-sided test (Fibonacci sphere)."),
+        click.option("--double-sided-resolution", type=int, default=400, show_default=True,
+                     help="Rays per view side of the double-sided test."),
+        click.option("--overwrite", is_flag=True,
+                     help="Replace an output built with a different configuration."),
+        click.option("--no-verify", is_flag=True,
+                     help="Reuse finished shards without re-hashing them."),
+    ]
+    for opt in reversed(opts):
+        fn = opt(fn)
+    return fn
+
+
+def _build_config(kw: dict, **extra):
+    from sdfprep.build.config import BuildConfig
+    from sdfprep.geometry.double_sided import DoubleSidedConfig
+
+    return BuildConfig(
+        seed=kw["seed"], shard_size=kw["shard_size"], compression=kw["compression"],
+        precision=kw["precision"], embed_images=not kw["no_images"],
+        reject_double_sided=not kw["keep_double_sided"],
+        double_sided=DoubleSidedConfig(views=kw["double_sided_views"],
+                                       resolution=kw["double_sided_resolution"]),
+        **extra)
+
+
+def _run(reader, config, kw: dict, reader_options: dict) -> None:
+    from sdfprep.build.runner import run_build
+
+    progress = _Progress(f"{reader.dataset} {reader.split}")
+    try:
+        report = run_build(reader, config, kw["out_dir"], workers=kw["workers"],
+                           limit=kw["limit"], overwrite=kw["overwrite"],
+                           verify=not kw["no_verify"], progress=progress,
+                           reader_options=reader_options)
+    finally:
+        progress.close()
+    rej = ", ".join(f"{k} {v}" for k, v in sorted(report.rejected.items())) or "none"
+    click.echo(f"{reader.dataset} {reader.split}: {report.total} samples -> kept {report.kept}, "
+               f"rejected {report.n_rejected} ({rej}), failed {report.failed}")
+    sf = f"{report.scale_factor:.4f}" if report.scale_factor else "n/a (nothing kept)"
+    click.echo(f"  scale factor {sf}; shards built {report.shards_built}, reused "
+               f"{report.shards_reused}; {report.seconds:.1f} s -> {report.out_dir}")
+    if report.failed:
+        for sid, why in report.failures[:5]:
+            click.echo(f"  failed {sid}: {why}", err=True)
+        raise _BuildFailed(report.failed, report.out_dir)
+
+
+class _BuildFailed(SdfprepError):
+    exit_code = 1
+
+    def __init__(self, n: int, out_dir: str):
+        super().__init__(f"{n} sample(s) failed; the rest is built. Every failure and its "
+                         f"reason is in {out_dir}/manifest.json; rerun to resume.")
+
+
+@cli.command("build-obman")
+@click.option("--obman-root", required=True, type=click.Path(exists=True, file_okay=False),
+              help="ObMan folder holding train/ val/ test/.")
+@click.option("--shapenet-root", required=True, type=click.Path(exists=True, file_okay=False),
+              help="ShapeNetCore.v2 folder (<synset>/<model>/models/model_normalized.obj).")
+@click.option("--mano-root", required=True, type=click.Path(exists=True),
+              help="Folder with MANO_RIGHT.pkl (or the file itself).")
+@click.option("--split", type=click.Choice(["train", "val", "test"]), default="train",
+              show_default=True)
+@build_options
+def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
+    """Build ObMan SDF shards (double-sided objects dropped, 40,000 points per sample)."""
+    from sdfprep.datasets.obman import ObManConfig, ObManReader
+
+    reader = ObManReader(ObManConfig(obman_root=obman_root, shapenet_root=shapenet_root,
+                                     mano_root=mano_root, split=split))
+    _run(reader, _build_config(kw), kw, reader_options={})
+
+
+@cli.command()
+@click.argument("out_dir", type=click.Path(exists=True, file_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Write a PNG of the distributions (needs matplotlib).")
+@click.option("--check", is_flag=True,
+              help="Verify every shard (opens, hash matches, counts add up); exit 1 if not.")
+@click.option("--max-samples", type=int, default=200, show_default=True,
+              help="Kept samples read for the SDF histograms.")
+def stats(out_dir, as_json, plot, check, max_samples) -> None:
+    """What a build produced: counts per filter, SDFs, scale factor, bytes, time."""
+    from sdfprep.stats import compute_stats, plot_stats
+
+    s = compute_stats(out_dir, max_samples=max_samples, check=check)
+    if plot:
+        plot_stats(s, plot)
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+    else:
+        _print_stats(s)
+    if check and not s["check"]["ok"]:
+        raise _CheckFailed(len(s["check"]["problems"]))
+
+
+class _CheckFailed(SdfprepError):
+    exit_code = 1
+
+    def __init__(self, n: int):
+        super().__init__(f"output check found {n} problem(s)")
+
+
+def _print_stats(s: dict) -> None:
+    c = s["counts"]
+    click.echo(f"{s['dataset']} {s['split']} ({s['out_dir']}), sdfprep {s['sdfprep_version']}, "
+               f"config {s['config_hash'][:12]}")
+    if "filter_chain" in s:
+        click.echo("  filter chain: " + " -> ".join(f"{k} {v}" for k, v in s["filter_chain"]))
+    click.echo(f"  samples: {c['total']} total, {c['kept']} kept, {c['rejected']} rejected, "
+               f"{c['failed']} failed")
+    for k, v in sorted(s["reasons"].items()):
+        click.echo(f"    {k}: {v}   e.g. {s['reason_examples'][k][:100]}")
+    p = s["points"]
+    click.echo(f"  points per sample {s['points_per_sample']:.0f}: hand +{p['hand_pos']} "
+               f"-{p['hand_neg']}, object +{p['obj_pos']} -{p['obj_neg']} (all samples)")
+    for k, v in s["sign_methods"].items():
+        click.echo(f"  sign method {k}: {v} samples")
+    sc = s.get("scale") or {}
+    if sc.get("scale_factor"):
+        q = sc["per_sample_scale_quantiles"]
+        click.echo(f"  scale factor {sc['scale_factor']:.4f} (max inside radius "
+                   f"{sc['max_inside_radius_m'] * 1e3:.1f} mm); per-sample 1/r: min {q['q0']:.3f},"
+                   f" 1% {q['q0.01']:.3f}, median {q['q0.5']:.3f}")
+    b = s["bytes"]
+    click.echo(f"  bytes: {b['shards'] / 1e6:.1f} MB in {b['shards_count']} shards, "
+               f"{b['per_kept_sample'] / 1e6:.3f} MB per kept sample")
+    t = s["seconds_per_sample"]
+    if t:
+        click.echo(f"  build time per sample: mean {t['mean']:.2f} s, median {t['median']:.2f} s")
+    if "check" in s:
+        ch = s["check"]
+        click.echo(f"  check: {'OK' if ch['ok'] else 'FAILED'} ({ch['shards_checked']} shards)")
+        for prob in ch["problems"][:20]:
+            click.echo(f"    {prob}")
+
+
 @cli.group()
 def mano() -> None:
     """MANO model files (never shipped with sdfprep: download them from the MANO site)."""
