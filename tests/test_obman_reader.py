@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import os
 import pickle
 import pickletools
@@ -474,8 +473,8 @@ def test_generator_layout_and_meta_types(obman_tree):
     depth = np.array(Image.open(split / "depth" / f"{sid}.png"))
     assert depth.shape == (256, 256, 3) and (depth.reshape(-1, 3).max(axis=0) == 255).all()
 
-    raw = pickle_bytes = meta_path(obman_tree, sid).read_bytes()
-    assert raw[:2] == b"\x80\x03"  # protocol 3
+    pickle_bytes = meta_path(obman_tree, sid).read_bytes()
+    assert pickle_bytes[:2] == b"\x80\x03"  # protocol 3
     globals_ = {a for op, a, _ in pickletools.genops(pickle_bytes) if op.name == "GLOBAL"}
     assert "numpy.core.multiarray _reconstruct" in globals_  # like numpy-1 written files
     m = read_meta_unsafe(meta_path(obman_tree, sid))

@@ -125,8 +125,7 @@ def restricted_load(path: str, what: str = "pickle"):
         return _RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except pickle.UnpicklingError as exc:
         raise DatasetError(f"{what}: refused or corrupt pickle {path} ({exc})") from exc
-    except (EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError,
-            ImportError, MemoryError, OverflowError, UnicodeDecodeError) as exc:
+    except Exception as exc:  # pickle raises many types on corrupt input (EOF, struct, ...)
         raise DatasetError(
             f"{what}: truncated or corrupt pickle {path} ({type(exc).__name__}: {exc})"
         ) from exc
