@@ -282,11 +282,18 @@ def test_modern_numpy_pickle_accepted(tree_copy):
     sid = tree_copy.ids[0]
     p = meta_path(tree_copy, sid)
     before = ObManReader(tree_copy.config()).load(sid, with_image=False)
-    write_meta(p, read_meta_unsafe(p))
+    meta = read_meta_unsafe(p)
+    meta["obj_scale"] = np.float64(meta["obj_scale"])  # numpy scalars: multiarray.scalar
+    meta["z"] = np.float32(meta["z"])
+    meta["pca_pose"] = meta["pca_pose"].astype(">f8")  # non-native byte order
+    write_meta(p, meta)
     globals_ = {a for op, a, _ in pickletools.genops(p.read_bytes()) if op.name == "GLOBAL"}
     assert "numpy._core.multiarray _reconstruct" in globals_
     after = ObManReader(tree_copy.config()).load(sid, with_image=False)
     assert np.array_equal(before.hand_vertices, after.hand_vertices)
+    assert np.array_equal(before.mano_pose, after.mano_pose)
+    assert after.extra["obj_scale"] == before.extra["obj_scale"]
+    assert isinstance(after.extra["z"], float)
 
 
 @pytest.mark.parametrize("key,value,match", [
