@@ -185,7 +185,7 @@ def split_size(definition: SplitDefinition, num_frames: Callable[[int, int], int
 
 
 # ----------------------------------------------------------------------------- files
-class _MetaLoader(yaml.SafeLoader):
+class _MetaLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
     """A safe YAML loader that also accepts ``!!python/tuple`` (as in DexYCB calibration
     files); nothing else beyond plain YAML is constructed."""
 

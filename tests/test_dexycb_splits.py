@@ -1,0 +1,155 @@
+"""DexYCB official splits on the full synthetic structure (10 x 100 x 8).
+
+The expected enumeration is written here from the split table of datasets.md 2.8 (the
+toolkit's rules), not taken from sdfprep's split module.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import yaml
+
+from sdfprep.datasets import dexycb_splits as ds
+from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader
+from sdfprep.errors import ConfigError, DatasetError
+
+from .dexycb_fixtures import dexycb_full  # noqa: F401  (fixture)
+
+SUBJECTS = [
+    "20200709-subject-01", "20200813-subject-02", "20200820-subject-03", "20200903-subject-04",
+    "20200908-subject-05", "20200918-subject-06", "20200928-subject-07", "20201002-subject-08",
+    "20201015-subject-09", "20201022-subject-10",
+]
+SERIALS = ["836212060125", "839512060362", "840412060917", "841412060263",
+           "932122060857", "932122060861", "932122061900", "932122062010"]
+
+ALL10, ALL8, ALL100 = list(range(10)), list(range(8)), list(range(100))
+# (subject indices, serial indices, sequence predicate) per (setup, subset)
+EXPECTED_RULES = {
+    ("s0", "train"): (ALL10, ALL8, lambda i: i % 5 != 4),
+    ("s0", "val"): ([0, 1], ALL8, lambda i: i % 5 == 4),
+    ("s0", "test"): ([2, 3, 4, 5, 6, 7, 8, 9], ALL8, lambda i: i % 5 == 4),
+    ("s1", "train"): ([0, 1, 2, 3, 4, 5, 9], ALL8, lambda i: True),
+    ("s1", "val"): ([6], ALL8, lambda i: True),
+    ("s1", "test"): ([7, 8], ALL8, lambda i: True),
+    ("s2", "train"): (ALL10, [0, 1, 2, 3, 4, 5], lambda i: True),
+    ("s2", "val"): (ALL10, [6], lambda i: True),
+    ("s2", "test"): (ALL10, [7], lambda i: True),
+    ("s3", "train"): (ALL10, ALL8, lambda i: i // 5 not in (3, 7, 11, 15, 19)),
+    ("s3", "val"): (ALL10, ALL8, lambda i: i // 5 in (3, 19)),
+    ("s3", "test"): (ALL10, ALL8, lambda i: i // 5 in (7, 11, 15)),
+}
+
+
+_FRAMES: dict = {}
+
+
+def _num_frames(root, subject, seq):
+    key = (str(root), subject, seq)
+    if key not in _FRAMES:
+        with open(os.path.join(root, subject, seq, "meta.yml")) as fh:
+            _FRAMES[key] = yaml.load(fh, Loader=yaml.FullLoader)["num_frames"]
+    return _FRAMES[key]
+
+
+def expected_enumeration(root, setup, subset):
+    """[(subject, sequence, serial, frame)] in toolkit order, read straight from the files."""
+    subj, ser, pred = EXPECTED_RULES[(setup, subset)]
+    out = []
+    for n in subj:
+        seqs = sorted(os.listdir(os.path.join(root, SUBJECTS[n])))
+        assert len(seqs) == 100
+        for i, seq in enumerate(seqs):
+            if not pred(i):
+                continue
+            nf = _num_frames(root, SUBJECTS[n], seq)
+            for c in ser:  # camera-major, frame-minor (meshgrid(f, c) then ravel)
+                for f in range(nf):
+                    out.append((SUBJECTS[n], seq, SERIALS[c], f))
+    return out
+
+
+@pytest.mark.parametrize("setup,subset", sorted(EXPECTED_RULES))
+def test_split_counts_and_order(dexycb_full, setup, subset):
+    assert dexycb_full.full
+    expected = expected_enumeration(dexycb_full.root, setup, subset)
+    refs = ds.enumerate_split(dexycb_full.root, setup, subset)
+    assert len(refs) == len(expected)
+    got = [(r.subject, r.sequence, r.serial, r.frame) for r in refs]
+    assert got == expected
+    assert [r.index for r in refs] == list(range(len(refs)))
+    # the reader's ids are the 8-digit indices, and ref() agrees with the enumeration
+    reader = DexYCBReader(DexYCBConfig(dexycb_full.root, dexycb_full.mano_root, setup.upper(), subset))
+    ids = reader.sample_ids()
+    assert ids == [f"{i:08d}" for i in range(len(expected))]
+    assert reader.split == f"{setup}_{subset}"
+    for i in (0, len(ids) // 3, len(ids) - 1):
+        r = reader.ref(ids[i])
+        assert (r.subject, r.sequence, r.serial, r.frame) == expected[i]
+        info = dexycb_full.seq_info[(r.subject, r.sequence)]
+        assert (r.mano_side, r.ycb_ids, r.ycb_grasp_ind, r.num_frames, r.mano_calib) == (
+            info.side, info.ycb_ids, info.ycb_grasp_ind, info.num_frames, info.mano_calib)
+
+
+def test_pure_counting_rules_match_table():
+    # sizes with every sequence holding F frames: subjects x sequences x serials x F
+    F = 3
+    sizes = {k: ds.split_size(ds.split_definition(*k), lambda n, q: F) for k in EXPECTED_RULES}
+    for k, (subj, ser, pred) in EXPECTED_RULES.items():
+        assert sizes[k] == len(subj) * sum(map(pred, ALL100)) * len(ser) * F, k
+    # within a setup, train/val/test partition the frames of their union without overlap
+    for setup in ("s0", "s1", "s2", "s3"):
+        keys = [set(ds.iter_split_keys(ds.split_definition(setup, t), lambda n, q: 2))
+                for t in ("train", "val", "test")]
+        assert not (keys[0] & keys[1]) and not (keys[0] & keys[2]) and not (keys[1] & keys[2])
+    # every setup's three subsets together cover the whole dataset
+    total = 10 * 100 * 8 * 2
+    for setup in ("s0", "s1", "s2", "s3"):
+        assert sum(ds.split_size(ds.split_definition(setup, t), lambda n, q: 2)
+                   for t in ("train", "val", "test")) == total
+
+
+def test_s0_train_structure():
+    # 10 subjects x 80 sequences x 8 cameras (README: 465,504 samples with the real frames)
+    d = ds.split_definition("s0", "train")
+    assert (len(d.subject_ind), len(d.sequence_ind), len(d.serial_ind)) == (10, 80, 8)
+
+
+def test_definitions_use_real_names():
+    assert list(ds.SUBJECTS) == SUBJECTS and list(ds.SERIALS) == SERIALS
+    assert len(ds.YCB_CLASSES) == 21 and ds.YCB_CLASSES[21] == "061_foam_brick"
+
+
+def test_bad_setup_and_subset():
+    with pytest.raises(ConfigError, match="setup"):
+        ds.split_definition("s4", "train")
+    with pytest.raises(ConfigError, match="subset"):
+        ds.split_definition("s0", "training")
+
+
+def test_strict_needs_official_layout(tmp_path, dexycb_full):
+    with pytest.raises(DatasetError, match="root directory not found"):
+        ds.enumerate_split(tmp_path / "nope", "s0", "train")
+    from sdfprep.datasets.synthetic_dexycb import write_synthetic_dexycb
+
+    tree = write_synthetic_dexycb(tmp_path / "partial", frames_per_sequence=1, subjects=1,
+                                  sequences=7)
+    with pytest.raises(DatasetError, match="expected 100 sequence directories"):
+        ds.enumerate_split(tree.root, "s0", "val")
+    with pytest.raises(DatasetError, match="subject directory not found"):
+        ds.enumerate_split(tree.root, "s1", "val")
+    refs = ds.enumerate_split(tree.root, "s0", "val", strict=False)
+    # subject 01 has 7 sequences: only index 4 is a val sequence; subject 02 is empty
+    assert {r.sequence for r in refs} == {tree.sequences[SUBJECTS[0]][4]}
+    assert len(refs) == 8 and [r.index for r in refs] == list(range(8))
+
+
+def test_meta_loader_accepts_python_tuple_tags(tmp_path):
+    p = tmp_path / "x.yml"
+    p.write_text("a: !!python/tuple [1, 2]\nb: '20200702_151821'\n")
+    assert ds.load_yaml(p) == {"a": (1, 2), "b": "20200702_151821"}
+    p.write_text("a: !!python/object/apply:os.system ['true']\n")
+    with pytest.raises(DatasetError, match="not valid YAML"):
+        ds.load_yaml(p)
