@@ -44,34 +44,28 @@ def cli(verbose: int, quiet: bool, log_file: str | None) -> None:
 
 @cli.command()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="demo_out",
-              show_default=True, help="Output folder for demo.h5 and summary.json.")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Seed of the hand pose and the point sampling.")
-@click.option("--threads", type=int, default=0, show_default=True,
-              help="Threads for native queries (0 = all cores).")
-def demo(out_dir: str, seed: int, threads: int) -> None:
-    """Run the engine on an embedded hand-object pair (no dataset or MANO file needed)."""
+              show_default=True, help="Where the synthetic tree (data/) and build (build/) go.")
+@click.option("--samples", type=int, default=24, show_default=True,
+              help="Synthetic ObMan samples to generate and build.")
+@click.option("--workers", type=int, default=2, show_default=True,
+              help="Worker processes for the build.")
+@click.option("--seed", type=int, default=0, show_default=True)
+def demo(out_dir: str, samples: int, workers: int, seed: int) -> None:
+    """Generate a small synthetic ObMan tree, run build-obman and stats on it."""
     from sdfprep.demo import run_demo
 
-    summary = run_demo(out_dir, seed=seed, threads=threads)
-    sec = summary["seconds"]
-    c = summary["contact"]
-    click.echo(f"sdfprep {summary['sdfprep_version']} demo: {summary['points']:,} signed points "
-               f"({summary['points_per_mesh']:,} per mesh) -> {summary['output']} "
-               f"({summary['bytes'] / 1e6:.2f} MB)")
-    click.echo(f"  sign methods: hand {summary['sign_method']['hand']}, "
-               f"object {summary['sign_method']['object']}")
-    click.echo(f"  double-sided: hand {summary['double_sided']['hand']}")
-    click.echo(f"                object {summary['double_sided']['object']}")
-    click.echo(f"  contact: mesh distance {c['mesh_distance'] * 1e3:.2f} mm, vertex distance "
-               f"{c['vertex_distance'] * 1e3:.2f} mm, penetration {c['penetration_depth'] * 1e3:.2f}"
-               f" mm -> {'in contact' if summary['in_contact'] else 'NOT in contact'} (5 mm)")
-    for mesh in ("hand", "obj"):
-        s = summary[f"sdf_{mesh}_mm"]
-        click.echo(f"  sdf_{mesh}: {s['min']:.1f} .. {s['max']:.1f} mm, median {s['median']:.1f}"
-                   f" mm, inside {100 * s['inside_fraction']:.1f}%")
-    click.echo(f"  seconds: double-sided {sec['double_sided']:.2f}, contact {sec['contact']:.2f}, "
-               f"sampling {sec['sampling']:.2f}")
+    progress = _Progress("demo obman train")
+    try:
+        result = run_demo(out_dir, n_samples=samples, workers=workers, seed=seed,
+                          progress=progress)
+    finally:
+        progress.close()
+    click.echo(f"synthetic ObMan tree (real layout): {result['data']}")
+    click.echo(f"build-obman output:                 {result['build']}")
+    _print_stats(result["stats"])
+    click.echo("next: sdfprep stats " + result["build"] + " --check;  shard schema: docs/format.md")
+    if not result["stats"]["check"]["ok"] or result["report"].failed:
+        raise _CheckFailed(len(result["stats"]["check"]["problems"]) + result["report"].failed)
 
 
 @cli.command("inspect-mesh")

@@ -14,21 +14,37 @@ from . import geometry_fixtures as fx
 
 
 def test_demo_end_to_end(tmp_path, capsys):
-    h5py = pytest.importorskip("h5py")
-    rc = main(["-q", "demo", "--out", str(tmp_path / "d"), "--seed", "1"])
+    """The README's first command: synthetic ObMan tree -> build-obman -> stats --check."""
+    rc = main(["-q", "demo", "--out", str(tmp_path / "d"), "--samples", "5", "--workers", "1"])
     out = capsys.readouterr().out
     assert rc == 0, out
-    assert "40,000 signed points" in out
-    summary = json.loads((tmp_path / "d" / "summary.json").read_text())
-    assert summary["points"] == 40_000
-    assert summary["sign_method"] == {"hand": "ray_winding", "object": "ray_winding"}
-    assert not summary["double_sided"]["rejected"]
-    with h5py.File(tmp_path / "d" / "demo.h5") as f:
-        assert f.attrs["units"] == "metres"
-        assert f.attrs["sign_convention"] == "negative_inside"
-        assert f["points"].shape == (40_000, 3)
-        sdf = f["sdf_hand"][:]
-        assert (sdf < 0).any() and (sdf > 0).any()
+    assert "check: OK" in out and "rejected: double_sided_object" in out
+    m = json.loads((tmp_path / "d" / "build" / "manifest.json").read_text())
+    assert m["counts"]["total"] == 5 and m["counts"]["failed"] == 0
+    assert (tmp_path / "d" / "data" / "obman" / "train" / "meta").is_dir()
+
+
+def test_build_obman_cli_exit_code_on_failures(tmp_path, capsys):
+    """A corrupt meta pickle: the build finishes the rest and exits 1 naming the failure."""
+    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+
+    syn = write_synthetic_obman(tmp_path / "data", n_samples=4, with_images=False,
+                                models=("can", "remote"))
+    metas = sorted((syn.obman_root / "train" / "meta").glob("*.pkl"))
+    metas[1].write_bytes(metas[1].read_bytes()[:40])
+    args = ["-q", "build-obman", "--obman-root", str(syn.obman_root), "--shapenet-root",
+            str(syn.shapenet_root), "--mano-root", str(syn.mano_root), "--out",
+            str(tmp_path / "out"), "--no-images", "--double-sided-views", "10",
+            "--double-sided-resolution", "64"]
+    rc = main(args)
+    cap = capsys.readouterr()
+    assert rc == 1
+    assert "1 sample(s) failed" in cap.err and metas[1].stem in cap.err
+    assert "kept 3" in cap.out
+    # rerun: everything is reused, and the failure is still reported
+    assert main(args) == 1
+    assert "shards built 0, reused 1" in capsys.readouterr().out
+    assert main(["stats", str(tmp_path / "out"), "--check"]) == 0
 
 
 def test_inspect_mesh_json(tmp_path, capsys):
