@@ -127,6 +127,9 @@ def make_prism_model(name: str) -> PrismModel:
         r, h = dims
         ang = 2 * np.pi * np.arange(_CYL_SEGMENTS) / _CYL_SEGMENTS
         poly = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1)
+    # positions exactly as the OBJ text stores them (8 decimals), so readers see these values
+    poly = np.array([[float(f"{c:.8f}") for c in p] for p in poly])
+    h = 2 * float(f"{h / 2:.8f}")
     n = len(poly)
     z0, z1 = -h / 2, h / 2
     verts, uvs, faces = [], [], []
