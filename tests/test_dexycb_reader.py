@@ -29,7 +29,6 @@ from sdfprep.mano import load_mano, mano_forward
 
 from .dexycb_fixtures import dexycb_small, small_reader  # noqa: F401  (fixtures)
 
-YCB_NAMES = {2: "003_cracker_box", 21: "061_foam_brick"}
 
 
 def _labels(tree, ref):
