@@ -105,7 +105,9 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
 
     seed = sample_seed(config.seed, sample.dataset, sample.split, sample.sample_id)
     s = sample_sdf(hand_v, sample.hand_faces, obj_v, sample.object_faces, seed=seed,
-                   config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj)
+                   config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj,
+                   # float64 refinement is below the stored resolution unless lossless
+                   refine=config.precision == "float32")
 
     # Four blocks (own mesh x own sign), each shuffled at build time so that training reads
     # one contiguous window per block. Positive = own-mesh SDF > 0 (reference: s > 0 -> pos).

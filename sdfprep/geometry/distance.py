@@ -129,9 +129,13 @@ class TriangleScene:
         return ans["primitive_ids"].numpy().astype(np.int64)
 
     def distance(
-        self, points: np.ndarray, threads: int | None = None
+        self, points: np.ndarray, threads: int | None = None, refine: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Exact unsigned distance from each point to the mesh.
+
+        With ``refine`` (default) the closest point on the BVH's closest triangle is recomputed
+        in float64; without, the BVH's float32 closest point is used (error ~1e-7 of the
+        mesh's size, since the BVH works in a centred frame), which saves ~15 % of a query.
 
         Returns
         -------
@@ -142,9 +146,15 @@ class TriangleScene:
         closest : (N, 3) float64
             The closest point on that triangle.
         """
-        tri_id = self.closest_triangle(points, threads)
-        tri = self.vertices[self.faces[tri_id]]
-        closest = closest_point_on_triangles(points, tri)
+        if refine:
+            tri_id = self.closest_triangle(points, threads)
+            tri = self.vertices[self.faces[tri_id]]
+            closest = closest_point_on_triangles(points, tri)
+        else:
+            q = self._o3c.Tensor(np.ascontiguousarray(points - self.origin, np.float32))
+            ans = self._scene.compute_closest_points(q, nthreads=self._threads(threads))
+            tri_id = ans["primitive_ids"].numpy().astype(np.int64)
+            closest = ans["points"].numpy().astype(np.float64) + self.origin
         dist = np.linalg.norm(points - closest, axis=1)
         return dist, tri_id, closest
 

@@ -224,7 +224,8 @@ def _sample_positions(mesh: MeshSDF, norm: Normalisation, config: SamplingConfig
 
 def sample_sdf(hand_vertices, hand_faces, object_vertices, object_faces, seed: int,
                config: SamplingConfig | None = None, threads: int | None = None,
-               hand_sdf: MeshSDF | None = None, object_sdf: MeshSDF | None = None) -> SdfSamples:
+               hand_sdf: MeshSDF | None = None, object_sdf: MeshSDF | None = None,
+               refine: bool = True) -> SdfSamples:
     """Sample signed-distance points for one hand-object pair.
 
     Parameters
@@ -242,6 +243,9 @@ def sample_sdf(hand_vertices, hand_faces, object_vertices, object_faces, seed: i
         Threads for native queries (default: process setting, see :func:`sdfprep.pin_threads`).
     hand_sdf, object_sdf : MeshSDF, optional
         Already-built query structures for the same meshes (skips rebuilding them).
+    refine : bool
+        Recompute closest points in float64 (default). False keeps the float32 BVH result
+        (error ~1e-7 of the scene size), enough when storing at 1 um precision.
 
     Returns
     -------
@@ -255,8 +259,8 @@ def sample_sdf(hand_vertices, hand_faces, object_vertices, object_faces, seed: i
     hp, hl, ht = _sample_positions(hand, norm, config, rng)
     op, ol, ot = _sample_positions(obj, norm, config, rng)
     points = np.vstack([hp, op])
-    rh = hand.query(points, threads)
-    ro = obj.query(points, threads)
+    rh = hand.query(points, threads, refine)
+    ro = obj.query(points, threads, refine)
     return SdfSamples(
         points=points,
         sdf_hand=rh.distance,

@@ -156,8 +156,14 @@ class MeshSDF:
             return fast_winding_numbers(self.vertices, self.faces, points)
         return exact_winding_numbers(self.vertices, self.faces, points), len(points)
 
-    def query(self, points, threads: int | None = None) -> SignedDistanceResult:
-        """Signed distances of ``points`` (N, 3) to the mesh; batched to bound memory."""
+    def query(self, points, threads: int | None = None, refine: bool = True
+              ) -> SignedDistanceResult:
+        """Signed distances of ``points`` (N, 3) to the mesh; batched to bound memory.
+
+        ``refine=False`` keeps the BVH's float32 closest point (distance error ~1e-7 of the
+        mesh size) instead of recomputing it in float64; see
+        :meth:`~sdfprep.geometry.distance.TriangleScene.distance`.
+        """
         p = np.ascontiguousarray(points, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points must have shape (N, 3), got {p.shape}")
@@ -168,7 +174,7 @@ class MeshSDF:
         n_exact = 0
         for s in range(0, n, POINT_BATCH):
             q = p[s : s + POINT_BATCH]
-            d, t, _ = self.scene.distance(q, threads)
+            d, t, _ = self.scene.distance(q, threads, refine)
             w, k = self.winding(q, threads)
             n_exact += k
             dist[s : s + POINT_BATCH] = np.where(w > WINDING_INSIDE_THRESHOLD, -d, d)
