@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
+from pathlib import Path
 
 import click
 
@@ -129,8 +130,9 @@ class _Progress:
 def build_options(fn):
     """Options shared by every build command (the storage and engine settings)."""
     opts = [
-        click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
-                     help="Output directory (shards, manifest, scale factors)."),
+        click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
+                     help="Output directory (shards, manifest, scale factors). Required "
+                          "unless --dry-run."),
         click.option("--workers", type=int, default=1, show_default=True,
                      help="Worker processes, one native thread each."),
         click.option("--limit", type=int, default=None,
@@ -176,9 +178,11 @@ def _build_config(kw: dict, **extra):
         **extra)
 
 
-def _run(reader, config, kw: dict, reader_options: dict) -> None:
+def _run(reader, config, kw: dict, reader_options: dict):
     from sdfprep.build.runner import run_build
 
+    if not kw["out_dir"]:
+        raise click.UsageError("--out is required")
     progress = _Progress(f"{reader.dataset} {reader.split}")
     try:
         report = run_build(reader, config, kw["out_dir"], workers=kw["workers"],
@@ -193,10 +197,13 @@ def _run(reader, config, kw: dict, reader_options: dict) -> None:
     sf = f"{report.scale_factor:.4f}" if report.scale_factor else "n/a (nothing kept)"
     click.echo(f"  scale factor {sf}; shards built {report.shards_built}, reused "
                f"{report.shards_reused}; {report.seconds:.1f} s -> {report.out_dir}")
+    chain = json.loads((Path(report.out_dir) / "manifest.json").read_text())["filter_chain"]
+    click.echo("  filter chain: " + " -> ".join(f"{k} {v}" for k, v in chain))
     if report.failed:
         for sid, why in report.failures[:5]:
             click.echo(f"  failed {sid}: {why}", err=True)
         raise _BuildFailed(report.failed, report.out_dir)
+    return report
 
 
 class _BuildFailed(SdfprepError):
@@ -224,6 +231,68 @@ def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
     reader = ObManReader(ObManConfig(obman_root=obman_root, shapenet_root=shapenet_root,
                                      mano_root=mano_root, split=split))
     _run(reader, _build_config(kw), kw, reader_options={})
+
+
+@cli.command("build-dexycb")
+@click.option("--dexycb-root", required=True, type=click.Path(exists=True, file_okay=False),
+              help="DexYCB folder ($DEX_YCB_DIR: subject folders, calibration/, models/).")
+@click.option("--mano-root", required=True, type=click.Path(exists=True),
+              help="Folder with MANO_RIGHT.pkl and MANO_LEFT.pkl.")
+@click.option("--split", "setup", type=click.Choice(["S0", "S1", "S2", "S3", "s0", "s1", "s2",
+                                                    "s3"]), default="S0", show_default=True,
+              help="Official setup: S0 = all subjects/cameras/sequences (the paper's), S1 "
+                   "unseen subjects, S2 unseen views, S3 unseen grasped objects.")
+@click.option("--subset", type=click.Choice(["train", "val", "test"]), default="train",
+              show_default=True)
+@click.option("--sides", type=click.Choice(["right", "left", "both"]), default="right",
+              show_default=True, help="Which hands to keep (the paper: right).")
+@click.option("--contact-rule", type=click.Choice(["mesh", "vertex"]), default="mesh",
+              show_default=True,
+              help="mesh: python-fcl mesh-to-mesh distance (the paper's definition); vertex: "
+                   "KD-tree vertex-to-vertex distance (what the released id lists used).")
+@click.option("--contact-threshold-mm", type=float, default=5.0, show_default=True,
+              help="Keep a frame when hand and object are at most this far apart.")
+@click.option("--dry-run", is_flag=True,
+              help="Only list the split and print the count after each filter (no sampling).")
+@click.option("--export-ids", type=click.Path(dir_okay=False), default=None,
+              help="Write the kept ids as a JSON list of 8-digit toolkit indices.")
+@click.option("--non-strict", is_flag=True,
+              help="Accept a tree without the official 10 x 100 sequences (indices are then "
+                   "not the toolkit's).")
+@build_options
+def build_dexycb(dexycb_root, mano_root, setup, subset, sides, contact_rule,
+                 contact_threshold_mm, dry_run, export_ids, non_strict, **kw) -> None:
+    """Build DexYCB SDF shards of an official split (right hands, 5 mm contact by default)."""
+    from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader, count_filters, export_id_list
+
+    side_tuple = ("right", "left") if sides == "both" else (sides,)
+    reader = DexYCBReader(DexYCBConfig(dexycb_root=dexycb_root, mano_root=mano_root,
+                                       setup=setup.lower(), subset=subset, sides=side_tuple,
+                                       strict=not non_strict))
+    threshold = contact_threshold_mm / 1000.0
+    if dry_run:
+        ids = reader.sample_ids()
+        if kw["limit"] is not None:
+            ids = ids[:kw["limit"]]
+        fc = count_filters(reader, contact_rule=contact_rule, threshold=threshold,
+                           workers=kw["workers"], sample_ids=ids)
+        click.echo(f"DexYCB {reader.split} (dry run): " +
+                   " -> ".join(f"{k} {v}" for k, v in fc.chain()))
+        if fc.errors:
+            click.echo(f"  {fc.errors} sample(s) could not be read (see the log)", err=True)
+        other = "vertex" if contact_rule == "mesh" else "mesh"
+        click.echo(f"  with --contact-rule {other}: {len(fc.kept_ids_under(other))} kept")
+        if export_ids:
+            click.echo(f"  wrote {export_id_list(fc.kept_ids, export_ids)}")
+        return
+    config = _build_config(kw, contact_threshold=threshold, contact_rule=contact_rule)
+    report = _run(reader, config, kw, reader_options={"sides": list(side_tuple),
+                                                      "strict": not non_strict})
+    manifest = json.loads((Path(report.out_dir) / "manifest.json").read_text())
+    kept = [i for i, st in zip(manifest["samples"]["id"], manifest["samples"]["status"])
+            if st == "kept"]
+    path = export_id_list(kept, export_ids or Path(report.out_dir) / f"{reader.split}_ids.json")
+    click.echo(f"  kept ids: {path}")
 
 
 @cli.command()

@@ -88,12 +88,6 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
         "contact": [contact.mesh_distance, contact.vertex_distance, float(contact.intersecting),
                     contact.penetration_depth, contact.object_penetration_depth],
     }
-    if config.reject_double_sided:
-        for name, res in (("object", obj_ds), ("hand", hand_ds)):
-            if res is not None and res.rejected:
-                return SampleOutcome(sample.sample_id, "rejected",
-                                     f"double_sided_{name}: {res.reason}", meta=meta,
-                                     seconds=time.perf_counter() - t0)
     if config.contact_threshold is not None:
         d = contact.mesh_distance if config.contact_rule == "mesh" else contact.vertex_distance
         if d > config.contact_threshold:
@@ -103,6 +97,12 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
                 f"{config.contact_threshold * 1e3:.2f} mm", meta=meta,
                 seconds=time.perf_counter() - t0)
 
+    if config.reject_double_sided:
+        for name, res in (("object", obj_ds), ("hand", hand_ds)):
+            if res is not None and res.rejected:
+                return SampleOutcome(sample.sample_id, "rejected",
+                                     f"double_sided_{name}: {res.reason}", meta=meta,
+                                     seconds=time.perf_counter() - t0)
     seed = sample_seed(config.seed, sample.dataset, sample.split, sample.sample_id)
     s = sample_sdf(hand_v, sample.hand_faces, obj_v, sample.object_faces, seed=seed,
                    config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj,

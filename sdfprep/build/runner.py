@@ -102,8 +102,13 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
         for sid in ids:
             t0 = time.perf_counter()
             try:
-                sample = reader.load(sid, with_image=config.embed_images)
-                outcome = process_sample(sample, config, cache, threads=threads)
+                # cheap dataset filters first (DexYCB: hand side, invalid frames)
+                why = reader.prefilter(sid) if hasattr(reader, "prefilter") else None
+                if why is not None:
+                    outcome = SampleOutcome(sid, "rejected", why)
+                else:
+                    sample = reader.load(sid, with_image=config.embed_images)
+                    outcome = process_sample(sample, config, cache, threads=threads)
             except SdfprepError as exc:
                 outcome = SampleOutcome(sid, "failed", str(exc))
             except Exception as exc:  # a bug or an unexpected input: record it, go on
@@ -118,8 +123,10 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
                 "inside_radius": m.get("inside_radius"), "mesh_radius": m.get("mesh_radius"),
                 "contact": m.get("contact"), "double_sided_object": m.get("double_sided_object"),
             })
-            if outcome.status != "kept":
-                log.info("sample %s %s: %s", sid, outcome.status, outcome.reason)
+            if outcome.status == "failed":
+                log.warning("sample %s failed: %s", sid, outcome.reason)
+            elif outcome.status == "rejected":
+                log.debug("sample %s rejected: %s", sid, outcome.reason)
         digest = writer.close()
     except BaseException:
         writer.abort()
@@ -358,6 +365,7 @@ def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
     scale = scale_summary(radii, np.array([r for r, st in zip(cols["mesh_radius"], cols["status"])
                                            if st == "kept" and r], float))
     manifest = {
+        "filter_chain": filter_chain(len(cols["id"]), rejected, len(failures)),
         "format": "sdfprep-manifest", "format_version": FORMAT_VERSION,
         "sdfprep_version": __version__, "dataset": reader.dataset, "split": reader.split,
         "config_hash": chash, "config": identity["config"],
@@ -371,6 +379,30 @@ def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
                                              **scale})
     return BuildReport(str(out), len(cols["id"]), kept, rejected, len(failures), 0, 0,
                        scale.get("scale_factor"), 0.0, failures)
+
+
+#: Filters in the order a build applies them, with the label of what survives each.
+FILTER_ORDER = (("side", "hand side"), ("invalid_frame", "valid frame"),
+                ("no_contact", "contact"), ("double_sided_object", "object double-sided test"),
+                ("double_sided_hand", "hand double-sided test"))
+
+
+def filter_chain(total: int, rejected: dict, failed: int) -> list:
+    """[(step, samples remaining), ...]: the split, then after each filter that removed any."""
+    chain = [["input samples", total]]
+    left = total
+    for key, label in FILTER_ORDER:
+        if rejected.get(key):
+            left -= rejected[key]
+            chain.append([label, left])
+    for key, n in rejected.items():  # any other filter a reader may add
+        if key not in dict(FILTER_ORDER):
+            left -= n
+            chain.append([key, left])
+    if failed:
+        left -= failed
+        chain.append(["without errors", left])
+    return chain
 
 
 def scale_summary(inside_radii: np.ndarray, mesh_radii: np.ndarray) -> dict:

@@ -440,6 +440,24 @@ class DexYCBReader:
         ref = self._as_ref(sample_id)
         return self._validity(ref, self._read_labels(ref))
 
+    def prefilter(self, sample_id) -> str | None:
+        """The cheap filters a build applies before loading meshes (meta.yml and labels).
+
+        Returns None for a sample to build, else the rejection reason, whose key (before
+        the colon) names the filter: ``"side: ..."`` or ``"invalid_frame: ..."``.
+        """
+        ref = self._as_ref(sample_id)
+        if ref.mano_side not in self.config.sides:
+            return f"side: {ref.mano_side} hand (building {'+'.join(self.config.sides)})"
+        valid, reason = self.frame_validity(ref)
+        return None if valid else f"invalid_frame: {reason}"
+
+    def describe(self) -> dict:
+        """Paths and options, for build.json."""
+        c = self.config
+        return {"dexycb_root": str(c.dexycb_root), "mano_root": str(c.mano_root),
+                "setup": c.setup, "subset": c.subset, "sides": list(c.sides), "strict": c.strict}
+
     def _hand(self, ref: SampleRef, lab: _Labels):
         from ..mano import mano_forward
 
