@@ -1,0 +1,203 @@
+"""build-obman and build-dexycb end to end on synthetic trees laid out like the real datasets.
+
+Checks what a user relies on: the stored SDFs against an exact reference (libigl) computed
+from the posed meshes, the wrist frame, the counts of every filter against the generators'
+ground truth and against the dry run, the open object's rejection, the scale factor against
+its definition, and that a killed build resumes to the uninterrupted output.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdfprep.build.config import BuildConfig
+from sdfprep.build.runner import run_build
+from sdfprep.datasets.dexycb import DexYCBReader, count_filters
+from sdfprep.datasets.obman import ObManReader
+from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+from sdfprep.geometry.double_sided import DoubleSidedConfig
+from sdfprep.shards import open_shard, read_sample_points
+from sdfprep.stats import check_output
+
+from .dexycb_fixtures import dexycb_small, small_reader  # noqa: F401  (fixture)
+
+igl = pytest.importorskip("igl", reason="libigl is the exact reference: pip install -e '.[dev]'")
+
+FAST = DoubleSidedConfig(views=24, resolution=120)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def manifest(out):
+    return json.loads((Path(out) / "manifest.json").read_text())
+
+
+def status_of(out):
+    m = manifest(out)["samples"]
+    return {i: (st, r, sh, row) for i, st, r, sh, row in
+            zip(m["id"], m["status"], m["reason"], m["shard"], m["row"])}
+
+
+def stored_points(out, shard, row):
+    with open_shard(Path(out) / f"shards/shard-{shard:05d}.h5") as f:
+        blocks = read_sample_points(f, row)
+        meta = {k: f[f"samples/{k}"][row] for k in ("joints_wrist", "wrist_cam", "sample_id")}
+    return np.vstack([b["points"] for b in blocks.values()]).astype(np.float64), meta
+
+
+def assert_exact(sample, pts):
+    """Stored sdf_hand / sdf_obj equal libigl's exact SDF of the posed meshes (wrist frame)."""
+    wrist = sample.hand_joints[0]
+    for col, v, f in ((3, sample.hand_vertices - wrist, sample.hand_faces),
+                      (4, sample.object_vertices - wrist, sample.object_faces)):
+        f = np.asarray(f, np.int64)
+        sq, _, _ = igl.point_mesh_squared_distance(pts[:, :3], v, f)
+        w = igl.winding_number(v, f, pts[:, :3])
+        ref = np.where(w > 0.5, -1.0, 1.0) * np.sqrt(sq)
+        far = np.abs(ref) > 1e-5
+        assert np.max(np.abs(pts[far, col] - ref[far])) <= 3e-6  # 1 um storage precision
+        assert ((pts[far, col] < 0) == (ref[far] < 0)).mean() >= 0.9999
+
+
+# ----------------------------------------------------------------------------- ObMan
+@pytest.fixture(scope="module")
+def obman_build(tmp_path_factory):
+    root = tmp_path_factory.mktemp("obman_e2e")
+    syn = write_synthetic_obman(root / "data", n_samples=10, seed=2)
+    reader = ObManReader(syn.config())
+    cfg = BuildConfig(shard_size=4, double_sided=FAST)
+    report = run_build(reader, cfg, root / "out", workers=2)
+    return syn, reader, cfg, report, root / "out"
+
+
+def test_obman_counts_and_open_object_rejected(obman_build):
+    syn, reader, cfg, report, out = obman_build
+    st = status_of(out)
+    assert sorted(st) == sorted(syn.ids)
+    for sid, truth in syn.samples.items():
+        if truth.expected_rejected:
+            assert st[sid][0] == "rejected" and st[sid][1].startswith("double_sided_object")
+        else:
+            assert st[sid][0] == "kept", st[sid]
+    assert report.failed == 0
+    assert any(t.model == "bottle" for t in syn.samples.values())  # > 32,767 vertices: kept
+    assert check_output(out)["ok"]
+
+
+def test_obman_stored_sdfs_exact_and_wrist_frame(obman_build):
+    syn, reader, cfg, report, out = obman_build
+    st = status_of(out)
+    seen = set()
+    for sid, truth in syn.samples.items():
+        if truth.expected_rejected or truth.model in seen:
+            continue
+        seen.add(truth.model)  # one sample of each kept model
+        _, _, shard, row = st[sid]
+        pts, meta = stored_points(out, shard, row)
+        assert meta["sample_id"].decode() == sid
+        sample = reader.load(sid, with_image=False)
+        np.testing.assert_allclose(meta["wrist_cam"], sample.hand_joints[0])
+        np.testing.assert_allclose(meta["joints_wrist"][0], 0.0, atol=1e-7)
+        assert_exact(sample, pts)
+    assert {"can", "mug", "bottle", "remote"} <= seen
+
+
+def test_obman_scale_factor_definition(obman_build):
+    syn, reader, cfg, report, out = obman_build
+    radii = []
+    for sid, (status, _, shard, row) in status_of(out).items():
+        if status == "kept":
+            pts, _ = stored_points(out, shard, row)
+            inside = (pts[:, 3] < 0) | (pts[:, 4] < 0)
+            radii.append(np.linalg.norm(pts[inside, :3], axis=1).max())
+    sf = json.loads((out / "scale_factors.json").read_text())
+    assert sf["scale_factor"] == pytest.approx(1 / max(radii), rel=1e-5)
+    assert sf["samples"] == len(radii)
+
+
+def test_obman_killed_build_resumes_identical(obman_build, tmp_path):
+    syn, reader, cfg, report, out = obman_build
+    target = tmp_path / "killed"
+    script = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {str(ROOT)!r})
+        from sdfprep.build.config import BuildConfig
+        from sdfprep.build.runner import run_build
+        from sdfprep.datasets.obman import ObManConfig, ObManReader
+        from sdfprep.geometry.double_sided import DoubleSidedConfig
+        reader = ObManReader(ObManConfig({str(syn.obman_root)!r}, {str(syn.shapenet_root)!r},
+                                         {str(syn.mano_root)!r}, "train"))
+        run_build(reader, BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(
+                  views=24, resolution=120)), {str(target)!r}, workers=1)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 120
+    while time.time() < deadline and not (target / "shards/shard-00000.json").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (target / "manifest.json").exists(), "build finished before the kill"
+    resumed = run_build(reader, cfg, target, workers=1)
+    assert resumed.shards_reused >= 1
+    for p in sorted((out / "shards").glob("*.h5")):
+        with open_shard(p) as a, open_shard(target / "shards" / p.name) as b:
+            assert a.attrs["content_sha256"] == b.attrs["content_sha256"]
+    assert status_of(target) == status_of(out)
+
+
+# ----------------------------------------------------------------------------- DexYCB
+class EveryFifthReader(DexYCBReader):
+    """Every 5th sample of the split: both hands and every frame kind in a short build."""
+
+    def sample_ids(self):
+        return super().sample_ids()[::5][:48]
+
+
+@pytest.fixture(scope="module")
+def dexycb_build(dexycb_small, tmp_path_factory):  # noqa: F811
+    out = tmp_path_factory.mktemp("dexycb_e2e") / "out"
+    reader = EveryFifthReader(small_reader(dexycb_small, subset="train").config)
+    ids = reader.sample_ids()
+    cfg = BuildConfig(shard_size=12, double_sided=FAST, contact_threshold=0.005,
+                      contact_rule="mesh")
+    report = run_build(reader, cfg, out, workers=2,
+                       reader_options={"sides": ["right"], "strict": False})
+    return dexycb_small, reader, ids, report, out
+
+
+def test_dexycb_filter_counts_match_dry_run(dexycb_build):
+    tree, reader, ids, report, out = dexycb_build
+    dry = count_filters(reader, contact_rule="mesh", threshold=0.005, sample_ids=ids)
+    st = status_of(out)
+    key = {"side": "side", "invalid": "invalid_frame", "no_contact": "no_contact"}
+    for s in dry.samples:
+        status, reason, _, _ = st[s.sample_id]
+        if s.status == "kept":
+            assert status == "kept", (s, reason)
+        else:
+            assert status == "rejected" and reason.startswith(key[s.status]), (s, reason)
+    chain = dict(manifest(out)["filter_chain"])
+    assert {s.status for s in dry.samples} == {"kept", "side", "invalid", "no_contact"}
+    assert chain["input samples"] == dry.raw
+    assert chain["hand side"] == dry.after_side
+    assert chain["valid frame"] == dry.after_valid
+    assert chain["contact"] == dry.after_contact == report.kept > 0
+
+
+def test_dexycb_stored_sdfs_exact(dexycb_build):
+    tree, reader, ids, report, out = dexycb_build
+    kept = [(i, v) for i, v in status_of(out).items() if v[0] == "kept"]
+    for sid, (_, _, shard, row) in kept[:2]:
+        pts, meta = stored_points(out, shard, row)
+        sample = reader.load(sid, with_image=False)
+        np.testing.assert_allclose(meta["wrist_cam"], sample.hand_joints[0])
+        assert_exact(sample, pts)
+    sf = json.loads((out / "scale_factors.json").read_text())
+    assert sf["samples"] == report.kept and sf["scale_factor"] > 0
