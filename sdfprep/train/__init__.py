@@ -1,0 +1,26 @@
+"""Training-side access to sdfprep builds (PyTorch is an optional extra).
+
+* :class:`HandObjectSDFDataset` -- ``torch.utils.data.Dataset`` over a build's shards:
+  image, 2 x (500 + 500) SDF points in AlignSDF's network units, labels and targets;
+* :class:`EpochSampler` -- sends the epoch with each index (for ``persistent_workers``);
+* :func:`sdf_l1_loss` -- the reference's clamped L1 SDF loss.
+
+``import sdfprep.train`` does not import torch: the names above are loaded on first access
+(raising :class:`~sdfprep.errors.MissingDependencyError` when torch is not installed).
+The numpy-only pieces live in :mod:`sdfprep.train.reader` and :mod:`sdfprep.train.augment`.
+"""
+
+from __future__ import annotations
+
+_LAZY = {"HandObjectSDFDataset", "EpochSampler", "sdf_l1_loss", "DEFAULT_ROTATION_DEG",
+         "IMAGENET_MEAN", "IMAGENET_STD"}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from . import dataset
+
+        return getattr(dataset, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,345 @@
+"""``HandObjectSDFDataset``: a PyTorch map-style dataset over sdfprep shards.
+
+Each item is one image with 2 x (n_pos + n_neg) SDF points in the AlignSDF network space
+and the model's targets. The conventions, with the reference's defaults, are documented in
+``docs/train.md``; in short (``S`` = dataset scale factor, ``r`` = the sample's
+``norm_radius`` in metres, ``R`` = the augmentation rotation, identity without it)::
+
+    xyz_net = R @ p_wrist * S / 2            # p_wrist: stored wrist-frame metres
+    sdf_net = sdf_m * S / 2                  # sdf_hand and sdf_obj
+    far-point filter: keep |sdf_hand| < 2 r and |sdf_obj| < 2 r   (2 normalised units)
+    label = coarse part, -1 where |sdf_hand| > 0.05 r             (0.05 normalised units)
+            and -1 for every object-block point
+
+Draws are contiguous windows of the pre-shuffled blocks (two slices at most per block, no
+fancy indexing), deterministic given ``(seed, epoch, index)``. Files open lazily per process;
+the dataset pickles without handles, so it works with DataLoader workers under fork and spawn
+and with ``DistributedSampler``.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import math
+
+import numpy as np
+
+from .._optional import require
+from ..errors import ConfigError, DatasetError
+from .augment import left_multiply_axis_angle, rotate_image, rotation_z
+from .reader import ShardReader, cyclic_window, resolve_source
+
+torch = require("torch")
+
+log = logging.getLogger(__name__)
+
+#: Default augmentation range per dataset (degrees), as in the paper.
+DEFAULT_ROTATION_DEG = {"obman": 45.0, "dexycb": 15.0}
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class HandObjectSDFDataset(torch.utils.data.Dataset):
+    """Images, SDF points and hand/object targets of an sdfprep build, for training.
+
+    Parameters
+    ----------
+    source : path or sequence of paths
+        A build output directory (kept samples in manifest order) or shard file(s).
+    n_pos, n_neg : int
+        Points drawn from the positive and the negative block of each mesh (hand and object):
+        the reference's 500 + 500 per mesh. A block with fewer (filtered) rows than asked is
+        repeated cyclically (a draw with replacement).
+    scale_factor : float, optional
+        Dataset scale factor ``S``. Default: the build's ``scale_factors.json`` (use the train
+        split's value for evaluation too). Pass 7.018621123357809 (ObMan) or
+        6.205380387894951 (DexYCB) to match AlignSDF's hard-coded values.
+    augment : bool
+        Random in-plane rotation about the optical axis (training). False for evaluation.
+    rotation_deg : float, optional
+        Half-range of the uniform rotation angle, degrees. Default 45 (ObMan), 15 (DexYCB).
+    far_filter : float or None
+        Keep only points with ``|sdf_hand|`` and ``|sdf_obj|`` below this many normalised
+        units (``far_filter * norm_radius`` metres); the reference's 2.0. None: no filter.
+    label_clamp : float or None
+        Hand-part label -1 where ``|sdf_hand| > label_clamp`` normalised units (reference:
+        0.05, i.e. ``0.05 * norm_radius`` metres). None: no clamping.
+    object_labels : {"ignore", "nearest"}
+        Labels of object-block points: -1 everywhere (the reference) or the coarse part of the
+        nearest hand triangle, clamped like the hand block.
+    image : bool
+        Decode and return the embedded image.
+    normalize : bool or (mean, std)
+        Image normalisation: True = ImageNet mean/std, False = plain [0, 1], or explicit
+        per-channel tuples.
+    seed : int
+        Seed of all random draws: an item depends only on ``(seed, epoch, index)``.
+    hdf5_locking : bool or None
+        ``h5py.File(locking=...)``; ``False`` for read-only use on NFS/Lustre.
+    return_indices : bool
+        Also return, per point, its row within its block (``hand_index``, ``obj_index``).
+    """
+
+    def __init__(self, source, *, n_pos: int = 500, n_neg: int = 500,
+                 scale_factor: float | None = None, augment: bool = True,
+                 rotation_deg: float | None = None, far_filter: float | None = 2.0,
+                 label_clamp: float | None = 0.05, object_labels: str = "ignore",
+                 image: bool = True, normalize=True, seed: int = 0,
+                 hdf5_locking: bool | None = None, return_indices: bool = False):
+        if n_pos < 1 or n_neg < 1:
+            raise ConfigError(f"n_pos and n_neg must be >= 1, got {n_pos}, {n_neg}")
+        if object_labels not in ("ignore", "nearest"):
+            raise ConfigError(f"object_labels must be 'ignore' or 'nearest', got "
+                              f"{object_labels!r}")
+        if far_filter is not None and not far_filter > 0:
+            raise ConfigError(f"far_filter must be > 0 or None, got {far_filter}")
+        self.index = resolve_source(source)
+        if len(self.index) == 0:
+            raise DatasetError(f"{source}: no kept samples")
+        if scale_factor is None:
+            scale_factor = self.index.scale_factor
+            if scale_factor is None:
+                raise ConfigError(f"{source}: no scale_factors.json found next to the shards; "
+                                  "pass scale_factor= (the train build's value)")
+        if not scale_factor > 0:
+            raise ConfigError(f"scale_factor must be > 0, got {scale_factor}")
+        self.scale_factor = float(scale_factor)
+        self.n_pos, self.n_neg = int(n_pos), int(n_neg)
+        self.augment = bool(augment)
+        if rotation_deg is None:
+            rotation_deg = DEFAULT_ROTATION_DEG.get(self.index.dataset, 45.0)
+        self.rotation_deg = float(rotation_deg)
+        self.far_filter = far_filter
+        self.label_clamp = label_clamp
+        self.object_labels = object_labels
+        self.image = bool(image)
+        if normalize is True:
+            normalize = (IMAGENET_MEAN, IMAGENET_STD)
+        self.normalize = (None if normalize is False else
+                          (np.asarray(normalize[0], np.float32).reshape(3, 1, 1),
+                           np.asarray(normalize[1], np.float32).reshape(3, 1, 1)))
+        self.seed = int(seed)
+        self.epoch = 0
+        self.return_indices = bool(return_indices)
+        self.reader = ShardReader(self.index.shard_paths, locking=hdf5_locking)
+
+    # ------------------------------------------------------------------ basics
+    def __len__(self) -> int:
+        return len(self.index)
+
+    @property
+    def dataset_name(self) -> str:
+        return self.index.dataset
+
+    @property
+    def sample_ids(self) -> tuple:
+        return self.index.sample_id
+
+    def set_epoch(self, epoch: int) -> None:
+        """Select the epoch's draws (call before creating the DataLoader iterator; with
+        ``persistent_workers=True`` use :class:`EpochSampler` instead, which sends the epoch
+        with each index)."""
+        self.epoch = int(epoch)
+
+    def rng(self, index: int, epoch: int | None = None) -> np.random.Generator:
+        """The generator of item ``index`` in ``epoch`` (default: the current epoch)."""
+        e = self.epoch if epoch is None else int(epoch)
+        return np.random.Generator(np.random.PCG64(
+            np.random.SeedSequence([self.seed, e, int(index), 0x5DF])))
+
+    def close(self) -> None:
+        """Close this process's open shard files (they reopen on the next read)."""
+        self.reader.close()
+
+    # ------------------------------------------------------------------ draws
+    def _draw_block(self, k: int, start: int, stop: int, n: int, radius: float,
+                    rng: np.random.Generator, labels: bool, what: str):
+        """``n`` rows of block ``[start, stop)``: a random cyclic window, far-filtered.
+
+        Rows are taken in the block's (pre-shuffled) order from a random start, skipping
+        rows the far-point filter drops, until ``n`` are kept or the block is used up; if
+        fewer than ``n`` remain they are repeated cyclically.
+        """
+        m = stop - start
+        if m <= 0:
+            raise DatasetError(f"{self.reader.paths[k]}: {what} block is empty")
+        offset = int(rng.integers(m))
+        limit = None if self.far_filter is None else self.far_filter * radius
+        pts, labs, idxs = [], [], []
+        kept, used, want = 0, 0, min(n, m)
+        while kept < n and used < m:
+            take = min(want, m - used)
+            p, lab, idx = cyclic_window(self.reader, k, start, stop, (offset + used) % m,
+                                        take, labels)
+            used += take
+            ok = np.isfinite(p).all(axis=1)
+            if limit is not None:
+                ok &= (np.abs(p[:, 3]) < limit) & (np.abs(p[:, 4]) < limit)
+            if not ok.all():
+                p, idx = p[ok], idx[ok]
+                lab = lab[ok] if lab is not None else None
+            pts.append(p)
+            idxs.append(idx)
+            if lab is not None:
+                labs.append(lab)
+            kept += len(p)
+            want = max(2 * (n - kept), 64)
+        p = np.concatenate(pts)
+        idx = np.concatenate(idxs)
+        lab = np.concatenate(labs) if labels else None
+        if len(p) == 0:
+            raise DatasetError(f"{self.reader.paths[k]}: every point of the {what} block is "
+                               "dropped by the far-point filter")
+        if len(p) > n:
+            p, idx = p[:n], idx[:n]
+            lab = lab[:n] if labels else None
+        elif len(p) < n:  # too few rows: repeat (with replacement)
+            rep = np.arange(n) % len(p)
+            p, idx = p[rep], idx[rep]
+            lab = lab[rep] if labels else None
+        return p, lab, idx
+
+    def _labels(self, lab, sdf_hand, radius):
+        out = lab[:, 0].astype(np.int64)
+        if self.label_clamp is not None:
+            out[np.abs(sdf_hand) > self.label_clamp * radius] = -1
+        return out
+
+    # ------------------------------------------------------------------ item
+    def __getitem__(self, index):
+        """One sample. ``index`` is an int, or ``(epoch, index)`` (from :class:`EpochSampler`).
+
+        Returns
+        -------
+        dict
+            ``image`` (3, H, W) float32 (normalised; absent with ``image=False``);
+            ``hand_points``, ``obj_points`` (n_pos + n_neg, 5) float32: positives then
+            negatives of the hand / object block, columns x, y, z, sdf_hand, sdf_obj in
+            network units (wrist frame, rotated, ``* S / 2``);
+            ``hand_labels``, ``obj_labels`` (n_pos + n_neg,) int64 coarse part or -1;
+            ``joints_wrist`` (21, 3) float32 metres; ``joints_net`` (21, 3) ``* S / 2``;
+            ``joints_cam`` (21, 3) metres, camera frame; ``mano_pose`` (48,) float32
+            axis-angle (global rotation first, rotated); ``mano_betas`` (10,);
+            ``object_translation_wrist`` (3,) metres, ``object_translation_net`` (3,);
+            ``object_rotation`` (3, 3); ``camera_intrinsics`` (3, 3) pixels; ``wrist_cam``
+            (3,) metres, camera frame; ``rotation`` (3, 3) the augmentation ``R``;
+            ``angle`` () radians; ``norm_radius`` () metres; ``scale_factor`` ();
+            ``index`` () int64; ``sample_id`` str. With ``return_indices``: ``hand_index``,
+            ``obj_index`` (n_pos + n_neg,) int64 row within the block.
+        """
+        epoch = None
+        if isinstance(index, (tuple, list)):
+            epoch, index = index
+        index = int(index)
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        rng = self.rng(index, epoch)
+        k, row = int(self.index.shard[index]), int(self.index.row[index])
+        meta = self.reader.meta(k)
+        off = meta["point_offsets"][row]
+        radius = float(meta["norm_radius"][row])
+        angle = (float(rng.uniform(-1.0, 1.0)) * math.radians(self.rotation_deg)
+                 if self.augment and self.rotation_deg > 0 else 0.0)
+        R = rotation_z(angle)
+        S2 = self.scale_factor / 2.0
+        obj_lab = self.object_labels == "nearest"
+
+        out = {}
+        for mesh, b0, want_lab in (("hand", 0, True), ("obj", 2, obj_lab)):
+            parts = []
+            for j, n in ((b0, self.n_pos), (b0 + 1, self.n_neg)):
+                parts.append(self._draw_block(k, int(off[j]), int(off[j + 1]), n, radius, rng,
+                                              want_lab, f"{mesh}_{'pos' if j == b0 else 'neg'}"))
+            p = np.concatenate([q[0] for q in parts]).astype(np.float64)
+            net = np.empty(p.shape, np.float32)
+            net[:, :3] = (p[:, :3] @ R.T) * S2
+            net[:, 3:] = p[:, 3:] * S2
+            out[f"{mesh}_points"] = torch.from_numpy(net)
+            if want_lab:
+                lab = self._labels(np.concatenate([q[1] for q in parts]), p[:, 3], radius)
+            else:
+                lab = np.full(len(p), -1, np.int64)
+            out[f"{mesh}_labels"] = torch.from_numpy(lab)
+            if self.return_indices:
+                out[f"{mesh}_index"] = torch.from_numpy(np.concatenate([q[2] for q in parts]))
+
+        K = meta["camera_intrinsics"][row].astype(np.float64)
+        if self.image:
+            out["image"] = self._image(k, row, K, R, angle)
+        jw = meta["joints_wrist"][row].astype(np.float64) @ R.T
+        jc = meta["joints_cam"][row].astype(np.float64) @ R.T
+        wrist = R @ meta["wrist_cam"][row].astype(np.float64)
+        pose = meta["mano_pose"][row].astype(np.float64).copy()
+        if angle:
+            pose[:3] = left_multiply_axis_angle(R, pose[:3])
+        t = R @ meta["object_translation_wrist"][row].astype(np.float64)
+        f32 = lambda a: torch.from_numpy(np.asarray(a, np.float32))  # noqa: E731
+        out.update({
+            "joints_wrist": f32(jw), "joints_net": f32(jw * S2), "joints_cam": f32(jc),
+            "mano_pose": f32(pose), "mano_betas": f32(meta["mano_betas"][row]),
+            "object_translation_wrist": f32(t), "object_translation_net": f32(t * S2),
+            "object_rotation": f32(R @ meta["object_rotation"][row].astype(np.float64)),
+            "camera_intrinsics": f32(K), "wrist_cam": f32(wrist), "rotation": f32(R),
+            "angle": torch.tensor(angle, dtype=torch.float32),
+            "norm_radius": torch.tensor(radius, dtype=torch.float32),
+            "scale_factor": torch.tensor(self.scale_factor, dtype=torch.float32),
+            "index": torch.tensor(index, dtype=torch.int64),
+            "sample_id": self.index.sample_id[index],
+        })
+        return out
+
+    def _image(self, k, row, K, R, angle):
+        from PIL import Image
+
+        data = self.reader.payload(k, "images", row)
+        if not data:
+            raise DatasetError(f"{self.reader.paths[k]}: sample row {row} has no embedded "
+                               "image (built with --no-images?); use image=False")
+        with Image.open(io.BytesIO(data)) as im:
+            a = np.asarray(im.convert("RGB"))
+        if angle:
+            a = rotate_image(a, K, R)
+        x = a.transpose(2, 0, 1).astype(np.float32) * (1.0 / 255.0)
+        if self.normalize is not None:
+            x = (x - self.normalize[0]) / self.normalize[1]
+        return torch.from_numpy(np.ascontiguousarray(x))
+
+
+class EpochSampler(torch.utils.data.Sampler):
+    """Wrap a sampler so each index travels with the epoch: yields ``(epoch, index)``.
+
+    Use it with ``persistent_workers=True`` (the workers' dataset copies never see
+    :meth:`HandObjectSDFDataset.set_epoch`). :meth:`set_epoch` forwards to the wrapped
+    sampler when it has one (``DistributedSampler``).
+    """
+
+    def __init__(self, sampler, epoch: int = 0):
+        self.sampler = sampler
+        self.epoch = int(epoch)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+        if hasattr(self.sampler, "set_epoch"):
+            self.sampler.set_epoch(epoch)
+
+    def __iter__(self):
+        e = self.epoch
+        return ((e, int(i)) for i in self.sampler)
+
+    def __len__(self):
+        return len(self.sampler)
+
+
+def sdf_l1_loss(pred, target, clamp: float | None = 0.05):
+    """The reference's SDF loss: mean L1 between predictions and targets, both clamped to
+    ``[-clamp, clamp]`` (network units; 0.05 = 0.05 * 2 / S metres). ``clamp=None``: plain L1.
+
+    Parameters
+    ----------
+    pred, target : tensors of the same shape (network units)
+    """
+    if clamp is not None:
+        pred = torch.clamp(pred, -clamp, clamp)
+        target = torch.clamp(target, -clamp, clamp)
+    return torch.mean(torch.abs(pred - target))

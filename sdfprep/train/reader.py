@@ -1,0 +1,251 @@
+"""Process-safe, lazy access to the samples of an sdfprep build (numpy and h5py only).
+
+Used by :class:`sdfprep.train.HandObjectSDFDataset` and by :mod:`sdfprep.export`. No torch.
+
+* :func:`resolve_source` turns an output directory (its ``manifest.json``) or a list of shard
+  files into an index of samples (shard, row, id) in manifest order, plus the dataset name
+  and the build's scale factor (``scale_factors.json``) when it can be found.
+* :class:`ShardReader` opens shard files **lazily, once per process** (handles are keyed by
+  ``os.getpid()`` and dropped by ``__getstate__``), so an instance can be pickled to
+  DataLoader workers under ``fork`` and ``spawn``. On first open it loads each shard's small
+  per-sample arrays (``samples/*``, ``point_offsets``, payload offsets) into memory, so a
+  sample read costs only its point slices.
+* :func:`cyclic_window` reads a contiguous window of a block starting at any offset, wrapping
+  around the block end: at most two slices, never fancy indexing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError, DatasetError
+from ..shards import BLOCKS, open_shard
+from ..stats import load_manifest
+
+log = logging.getLogger(__name__)
+
+#: Block names in ``point_offsets`` column order (hand_pos, hand_neg, obj_pos, obj_neg).
+BLOCK_NAMES = BLOCKS
+
+
+@dataclass(frozen=True)
+class SampleIndex:
+    """Where the samples of a source live.
+
+    Attributes
+    ----------
+    shard_paths : tuple of str
+        Shard files, by shard position ``k`` used in ``shard``.
+    shard : (N,) int64
+        Position in ``shard_paths`` of each sample.
+    row : (N,) int64
+        Row of each sample in its shard.
+    sample_id : tuple of str
+        Dataset sample ids (ObMan frame stem, DexYCB toolkit index), in index order.
+    dataset : str
+        ``"obman"``, ``"dexycb"`` (from the manifest or the shards' ``dataset`` attribute).
+    split : str
+    scale_factor : float or None
+        The build's dataset scale factor (``scale_factors.json``), None when not found.
+    """
+
+    shard_paths: tuple
+    shard: np.ndarray
+    row: np.ndarray
+    sample_id: tuple
+    dataset: str
+    split: str
+    scale_factor: float | None
+
+    def __len__(self) -> int:
+        return len(self.row)
+
+
+def _read_scale_factor(out_dir: Path) -> float | None:
+    path = out_dir / "scale_factors.json"
+    if not path.exists():
+        return None
+    try:
+        return float(json.loads(path.read_text())["scale_factor"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DatasetError(f"{path}: unreadable scale factor ({exc})") from exc
+
+
+def resolve_source(source) -> SampleIndex:
+    """Index the kept samples of an output directory or of a list of shard files.
+
+    Parameters
+    ----------
+    source : path or sequence of paths
+        A build output directory (``manifest.json`` inside: kept samples in manifest order),
+        one shard file, or a list of shard files (all rows of each file, files in the given
+        order). For shard files the scale factor is looked up in ``<file>/../../
+        scale_factors.json`` (the build layout), else left None.
+
+    Raises
+    ------
+    DatasetError
+        Missing manifest or shard, unreadable files, a manifest pointing to missing rows.
+    """
+    if isinstance(source, (str, os.PathLike)) and Path(source).is_dir():
+        out = Path(source)
+        m = load_manifest(out)
+        files = {int(s["index"]): str(out / s["file"]) for s in m["shards"]}
+        order = sorted(files)
+        pos = {idx: k for k, idx in enumerate(order)}
+        cols = m["samples"]
+        shard, row, ids = [], [], []
+        for sid, st, sh, r in zip(cols["id"], cols["status"], cols["shard"], cols["row"]):
+            if st != "kept":
+                continue
+            if sh not in pos:
+                raise DatasetError(f"{out}/manifest.json: sample {sid} is kept in shard {sh}, "
+                                   "which the manifest does not list")
+            shard.append(pos[sh])
+            row.append(int(r))
+            ids.append(str(sid))
+        for idx in order:
+            if not Path(files[idx]).exists():
+                raise DatasetError(f"{files[idx]}: shard listed in the manifest is missing")
+        return SampleIndex(tuple(files[i] for i in order), np.asarray(shard, np.int64),
+                           np.asarray(row, np.int64), tuple(ids), str(m["dataset"]),
+                           str(m["split"]), _read_scale_factor(out))
+    paths = [source] if isinstance(source, (str, os.PathLike)) else list(source)
+    if not paths:
+        raise ConfigError("no shard files given")
+    shard, row, ids = [], [], []
+    datasets, splits = set(), set()
+    for k, p in enumerate(paths):
+        if not Path(p).exists():
+            raise DatasetError(f"{p}: no such shard file")
+        with open_shard(p) as f:
+            n = int(f.attrs["n_samples"])
+            sids = [x.decode() for x in f["samples/sample_id"][:n]]
+            datasets.add(str(f.attrs["dataset"]))
+            splits.add(str(f.attrs["split"]))
+        shard += [k] * n
+        row += list(range(n))
+        ids += sids
+    if len(datasets) != 1:
+        raise DatasetError(f"shards mix datasets {sorted(datasets)}")
+    scales = {_read_scale_factor(Path(p).resolve().parent.parent) for p in paths}
+    scale = scales.pop() if len(scales) == 1 else None
+    return SampleIndex(tuple(str(p) for p in paths), np.asarray(shard, np.int64),
+                       np.asarray(row, np.int64), tuple(ids), datasets.pop(),
+                       ",".join(sorted(splits)), scale)
+
+
+class ShardReader:
+    """Lazy, per-process h5py access to a set of shard files. Picklable (handles are not).
+
+    Parameters
+    ----------
+    paths : sequence of str
+        Shard files.
+    locking : bool or None
+        Passed to ``h5py.File(locking=...)``; None keeps HDF5's default. ``False`` avoids
+        ``unable to lock file`` errors on NFS/Lustre for read-only training reads.
+    """
+
+    def __init__(self, paths, locking: bool | None = None):
+        self.paths = tuple(str(p) for p in paths)
+        self.locking = locking
+        self._pid = None
+        self._files: dict = {}
+        self._meta: dict = {}
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_files"], d["_meta"], d["_pid"] = {}, {}, None
+        return d
+
+    def _check_pid(self):
+        pid = os.getpid()
+        if self._pid != pid:  # a forked child must never use its parent's handles
+            self._files, self._meta, self._pid = {}, {}, pid
+
+    def file(self, k: int):
+        """The open h5py file of shard ``k`` (opened on first use in this process)."""
+        self._check_pid()
+        f = self._files.get(k)
+        if f is None:
+            f = self._files[k] = open_shard(self.paths[k], locking=self.locking)
+        return f
+
+    def meta(self, k: int) -> dict:
+        """Shard ``k``'s per-sample arrays, in memory: ``samples/<name>`` -> (n, ...) array,
+        plus ``point_offsets`` (n, 5) int64, ``images_offsets`` / ``meta_json_offsets``
+        (n + 1,) int64 and ``attrs`` (dict of root attributes)."""
+        self._check_pid()
+        m = self._meta.get(k)
+        if m is None:
+            f = self.file(k)
+            m = {name: f["samples"][name][()] for name in f["samples"]}
+            for name in ("point_offsets", "images_offsets", "meta_json_offsets"):
+                m[name] = f[name][()].astype(np.int64) if name in f else None
+            m["attrs"] = dict(f.attrs)
+            self._meta[k] = m
+        return m
+
+    def rows(self, k: int, start: int, stop: int, labels: bool = False,
+             triangles: bool = False):
+        """Rows ``[start, stop)`` of shard ``k``: points (n, 5) float32 and optionally labels
+        (n, 3) uint8 and hand triangles (n,) int16 (one slice each)."""
+        f = self.file(k)
+        out = [f["points"][start:stop]]
+        if labels:
+            out.append(f["point_labels"][start:stop])
+        if triangles:
+            out.append(f["hand_triangle"][start:stop])
+        return out
+
+    def payload(self, k: int, name: str, row: int) -> bytes:
+        """The ``images`` or ``meta_json`` bytes of sample ``row`` of shard ``k``."""
+        off = self.meta(k)[f"{name}_offsets"]
+        if off is None:
+            return b""
+        s, e = int(off[row]), int(off[row + 1])
+        return self.file(k)[name][s:e].tobytes() if e > s else b""
+
+    def meta_json(self, k: int, row: int) -> dict:
+        b = self.payload(k, "meta_json", row)
+        return json.loads(b.decode("utf-8")) if b else {}
+
+    def close(self):
+        for f in self._files.values():
+            try:
+                f.close()
+            except Exception:  # noqa: BLE001 - closing a dead handle must not raise
+                pass
+        self._files, self._meta = {}, {}
+
+
+def cyclic_window(reader: ShardReader, k: int, start: int, stop: int, offset: int, n: int,
+                  labels: bool = False):
+    """``n`` consecutive rows of the block ``[start, stop)`` of shard ``k`` beginning at
+    ``start + offset`` and wrapping around the block end (at most two slices; ``n`` must not
+    exceed the block size).
+
+    Returns
+    -------
+    points : (n, 5) float32
+    labels : (n, 3) uint8 or None
+    index : (n,) int64, row of each point relative to ``start``
+    """
+    m = stop - start
+    if not 0 < n <= m:
+        raise ValueError(f"window of {n} rows in a block of {m}")
+    a = start + offset
+    first = min(n, stop - a)
+    parts = reader.rows(k, a, a + first, labels)
+    if first < n:
+        rest = reader.rows(k, start, start + n - first, labels)
+        parts = [np.concatenate([p, q]) for p, q in zip(parts, rest)]
+    idx = (offset + np.arange(n, dtype=np.int64)) % m
+    return parts[0], (parts[1] if labels else None), idx
