@@ -1,6 +1,7 @@
-"""Benchmark: end-to-end build-obman throughput on a synthetic ObMan tree, 1 and 2 workers.
+"""Benchmark: end-to-end build throughput on a synthetic ObMan or DexYCB tree, 1 and 2 workers.
 
-Run:  .venv/bin/python bench/bench_build.py [--samples 48]      (about 1-2 minutes)
+Run:  .venv/bin/python bench/bench_build.py [--samples 48]              (ObMan, ~1-2 minutes)
+      .venv/bin/python bench/bench_build.py --dataset dexycb [--samples 48]
 
 Measures, in one run: samples/s of a full build (read meta, MANO fit, object load, contact,
 double-sided lookup, 40,000-point sampling, shard write) with 1 worker and with 2 workers,
@@ -31,10 +32,9 @@ CHILD = textwrap.dedent("""
     sys.path.insert(0, {root!r})
     from sdfprep.build.config import BuildConfig
     from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManConfig, ObManReader
-    reader = ObManReader(ObManConfig({obman!r}, {shapenet!r}, {mano!r}, "train"))
+    {reader_code}
     t = time.perf_counter()
-    r = run_build(reader, BuildConfig(shard_size={shard}), {out!r}, workers={workers})
+    r = run_build(reader, BuildConfig(shard_size={shard}, {extra}), {out!r}, workers={workers})
     dt = time.perf_counter() - t
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
@@ -43,9 +43,23 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def run(workers, syn, out, shard):
-    code = CHILD.format(root=str(ROOT), obman=str(syn.obman_root), shapenet=str(syn.shapenet_root),
-                        mano=str(syn.mano_root), out=str(out), workers=workers, shard=shard)
+OBMAN_READER = """
+from sdfprep.datasets.obman import ObManConfig, ObManReader
+reader = ObManReader(ObManConfig({obman!r}, {shapenet!r}, {mano!r}, "train"))
+"""
+# DexYCB: the synthetic tree's S0 train split, every k-th sample (right hands, all frame kinds)
+DEXYCB_READER = """
+from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader
+class Subset(DexYCBReader):
+    def sample_ids(self):
+        return super().sample_ids()[::{step}][:{n}]
+reader = Subset(DexYCBConfig({root!r}, {mano!r}, "s0", "train", ("right",), strict=False))
+"""
+
+
+def run(workers, reader_code, out, shard, extra=""):
+    code = CHILD.format(root=str(ROOT), reader_code=reader_code, out=str(out), workers=workers,
+                        shard=shard, extra=extra)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -53,16 +67,29 @@ def run(workers, syn, out, shard):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--samples", type=int, default=48)
+    ap.add_argument("--dataset", choices=["obman", "dexycb"], default="obman")
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
     args = ap.parse_args(argv)
 
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
-
     tmp = Path(tempfile.mkdtemp(prefix="sdfprep-bench-"))
     try:
-        syn = write_synthetic_obman(tmp / "data", n_samples=args.samples, seed=1)
+        extra = ""
+        if args.dataset == "obman":
+            from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+
+            syn = write_synthetic_obman(tmp / "data", n_samples=args.samples, seed=1)
+            code = OBMAN_READER.format(obman=str(syn.obman_root), shapenet=str(syn.shapenet_root),
+                                       mano=str(syn.mano_root))
+        else:
+            from sdfprep.datasets.synthetic_dexycb import write_synthetic_dexycb
+
+            syn = write_synthetic_dexycb(tmp / "data", frames_per_sequence=2, seed=1,
+                                         subjects=2, sequences=10)
+            code = DEXYCB_READER.format(root=str(syn.root), mano=str(syn.mano_root), step=3,
+                                        n=args.samples)
+            extra = "contact_threshold=0.005"
         # Warm the per-model double-sided cache once (what a long build amortises).
-        warm = run(1, syn, tmp / "warm", shard=args.samples)
+        warm = run(1, code, tmp / "warm", shard=args.samples, extra=extra)
         cache = tmp / "warm" / "cache"
         results = {}
         for workers in (1, 2):
@@ -70,17 +97,20 @@ def main(argv=None):
             out.mkdir()
             shutil.copytree(cache, out / "cache")
             # shards small enough that 2 workers share the work evenly
-            results[workers] = run(workers, syn, out, shard=max(1, args.samples // 8))
+            results[workers] = run(workers, code, out, shard=max(1, args.samples // 8),
+                                   extra=extra)
         m = json.loads((tmp / "w2" / "manifest.json").read_text())
         stored = sum(s["bytes"] for s in m["shards"])
-        print(f"synthetic ObMan, {args.samples} samples ({results[1]['kept']} kept), "
+        print(f"synthetic {args.dataset}, {results[1]['total']} samples ({results[1]['kept']} kept), "
               f"double-sided results cached per model; cold first build: "
               f"{warm['seconds']:.1f} s\n")
-        print(f"{'workers':>8}{'seconds':>10}{'samples/s':>11}{'speed-up':>10}{'peak RSS/worker':>17}")
+        print(f"{'workers':>8}{'seconds':>10}{'samples/s':>11}{'kept/s':>8}{'speed-up':>10}"
+              f"{'peak RSS/worker':>17}")
         base = results[1]["total"] / results[1]["seconds"]
         for w, r in results.items():
             rate = r["total"] / r["seconds"]
-            print(f"{w:>8}{r['seconds']:>10.2f}{rate:>11.2f}{rate / base:>10.2f}"
+            print(f"{w:>8}{r['seconds']:>10.2f}{rate:>11.2f}{r['kept'] / r['seconds']:>8.2f}"
+                  f"{rate / base:>10.2f}"
                   f"{r['worker_peak_kb'] / 1024:>14.0f} MB")
         print(f"\nstored bytes per kept sample: {stored / m['counts']['kept'] / 1e6:.3f} MB "
               f"(reference: two uncompressed npz, 2.1 MB)")
