@@ -9,7 +9,9 @@ machines are noisy and absolute times drift. Compared, for the same 40,000 point
 hand of 1,552 faces (MANO topology stand-in, closed) and objects of ~1k, ~10k and ~30k faces:
 
 * sdfprep ``sample_sdf``: point generation, exact distances, signs and nearest hand
-  triangle for both meshes (the double-sided test is timed separately, per new mesh);
+  triangle for both meshes (the double-sided test is timed separately, per new mesh); the
+  "(build)" column is the same with ``refine=False`` (float32 closest points, what a build
+  storing at 1 um uses);
 * floor: bare open3d ``RaycastingScene.compute_distance`` of the same points to both meshes
   (unsigned distance, no sign);
 * trimesh: ``trimesh.proximity.signed_distance`` of the same points to both meshes (a
@@ -109,14 +111,18 @@ def main(argv=None):
 
     print(f"sdfprep {sdfprep.__version__}, numpy {np.__version__}, 1 thread, process CPU time")
     print(f"hand: {len(hf)} faces (closed MANO-topology stand-in)\n")
-    header = (f"{'object':<20}{'faces':>7}{'method':>14}{'sdfprep s':>11}{'floor s':>9}"
-              f"{'trimesh s':>11}{'x floor':>9}{'trimesh/sdfprep':>17}{'dbl-sided s':>13}")
+    header = (f"{'object':<18}{'faces':>7}{'method':>17}{'sdfprep s':>11}{'(build) s':>10}"
+              f"{'floor s':>9}{'trimesh s':>11}{'x floor':>9}{'trimesh/sdfprep':>17}"
+              f"{'dbl-sided s':>13}")
     print(header)
     print("-" * len(header))
     rows = []
     for name, (ov, of) in objects.items():
         sdf_t, samples = cpu(lambda: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1),
                              args.repeat)
+        # the build path: float32 closest points (it stores at 1 um), no float64 refinement
+        build_t, _ = cpu(lambda: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1,
+                                                    refine=False), args.repeat)
         pts = samples.points
         floor_t, _ = cpu(lambda: floor_distance(hv, hf, ov, of, pts), args.repeat)
         sel = np.random.default_rng(1).choice(len(pts), subset, replace=False)
@@ -126,9 +132,9 @@ def main(argv=None):
         if not args.skip_double_sided:
             ds_t, _ = cpu(lambda: sdfprep.double_sided_test(ov, of), 1)
         method = samples.sign_method["object"]
-        rows.append((name, len(of), method, sdf_t, floor_t, tm_t, ds_t))
-        print(f"{name:<20}{len(of):>7}{method:>14}{sdf_t:>11.3f}{floor_t:>9.3f}{tm_t:>11.2f}"
-              f"{sdf_t / floor_t:>9.2f}{tm_t / sdf_t:>17.1f}{ds_t:>13.2f}")
+        rows.append((name, len(of), method, sdf_t, build_t, floor_t, tm_t, ds_t))
+        print(f"{name:<18}{len(of):>7}{method:>17}{sdf_t:>11.3f}{build_t:>10.3f}{floor_t:>9.3f}"
+              f"{tm_t:>11.2f}{sdf_t / floor_t:>9.2f}{tm_t / sdf_t:>17.1f}{ds_t:>13.2f}")
         # sanity: trimesh's signs agree with ours away from the surface
         far = np.abs(samples.sdf_obj[sel]) > 1e-4
         agree = (np.sign(tm_o[far]) == np.sign(samples.sdf_obj[sel][far])).mean()
