@@ -44,12 +44,27 @@ def rotate_points_2d(uv: np.ndarray, K: np.ndarray, R: np.ndarray) -> np.ndarray
     return uv @ A[:2, :2].T + A[:2, 2]
 
 
-def rotate_image(image: np.ndarray, K: np.ndarray, R: np.ndarray, fill: int = 0) -> np.ndarray:
+def pillow_affine(K: np.ndarray, R: np.ndarray) -> tuple:
+    """Pillow ``Image.transform(AFFINE)`` coefficients of the image map of ``R``.
+
+    Pillow maps each output pixel to an input position and samples at pixel-corner
+    coordinates (the centre of pixel ``j`` is ``j + 0.5``), so with ``q = u + 0.5`` the
+    coefficients are those of ``q_in = B (q_out - h) + b + h`` where ``[B | b]`` is
+    ``A^-1`` and ``h = (0.5, 0.5)``.
+    """
+    Binv = np.linalg.inv(image_map(K, R))
+    h = np.array([0.5, 0.5])
+    M = Binv[:2, :2]
+    t = Binv[:2, 2] + h - M @ h
+    return (M[0, 0], M[0, 1], t[0], M[1, 0], M[1, 1], t[1])
+
+
+def rotate_image(image, K: np.ndarray, R: np.ndarray, fill: int = 0):
     """Warp an image so it shows the scene rotated by ``R`` about the optical axis.
 
     Parameters
     ----------
-    image : (H, W, 3) or (H, W) uint8
+    image : (H, W, 3) or (H, W) uint8 array, or a PIL image
     K : (3, 3) intrinsics of ``image`` (pixels)
     R : (3, 3) rotation about the camera z axis (:func:`rotation_z`)
     fill : int
@@ -57,31 +72,52 @@ def rotate_image(image: np.ndarray, K: np.ndarray, R: np.ndarray, fill: int = 0)
 
     Returns
     -------
-    (H, W[, 3]) uint8, bilinear resampling. A point at OpenCV pixel ``u`` moves to ``A u``
-    (:func:`image_map`).
+    The same kind as ``image`` (array or PIL image), bilinear resampling. A point at OpenCV
+    pixel ``u`` moves to ``A u`` (:func:`image_map`).
     """
     from PIL import Image
 
-    A = image_map(K, R)
-    B = np.linalg.inv(A)  # output pixel -> input pixel, OpenCV convention
-    # Pillow samples at pixel-corner coordinates (centre of pixel j at j + 0.5): q = u + 0.5.
-    h = np.array([0.5, 0.5])
-    M = B[:2, :2]
-    t = B[:2, 2] + h - M @ h
-    im = Image.fromarray(np.ascontiguousarray(image))
-    out = im.transform(im.size, Image.Transform.AFFINE,
-                       (M[0, 0], M[0, 1], t[0], M[1, 0], M[1, 1], t[1]),
+    is_array = isinstance(image, np.ndarray)
+    im = Image.fromarray(np.ascontiguousarray(image)) if is_array else image
+    bands = len(im.getbands())
+    out = im.transform(im.size, Image.Transform.AFFINE, pillow_affine(K, R),
                        resample=Image.Resampling.BILINEAR,
-                       fillcolor=(fill,) * len(im.getbands()) if len(im.getbands()) > 1 else fill)
-    return np.asarray(out)
+                       fillcolor=(fill,) * bands if bands > 1 else fill)
+    return np.asarray(out) if is_array else out
 
 
-def left_multiply_axis_angle(R: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
-    """Axis-angle (3,) of ``R @ Rodrigues(rotvec)`` (float64)."""
-    from scipy.spatial.transform import Rotation
+def _quat_from_rotvec(v):
+    v = np.asarray(v, np.float64)
+    a = float(np.linalg.norm(v))
+    if a < 1e-12:
+        return np.array([1.0, *(0.5 * v)])
+    return np.concatenate([[np.cos(0.5 * a)], np.sin(0.5 * a) * v / a])
 
-    return (Rotation.from_matrix(np.asarray(R, np.float64))
-            * Rotation.from_rotvec(np.asarray(rotvec, np.float64))).as_rotvec()
+
+def _quat_mul(p, q):
+    w1, x1, y1, z1 = p
+    w2, x2, y2, z2 = q
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _rotvec_from_quat(q):
+    q = q / np.linalg.norm(q)
+    if q[0] < 0:
+        q = -q
+    s = float(np.linalg.norm(q[1:]))
+    if s < 1e-12:
+        return 2.0 * q[1:]
+    return 2.0 * np.arctan2(s, q[0]) * q[1:] / s
+
+
+def left_multiply_z(angle: float, rotvec: np.ndarray) -> np.ndarray:
+    """Axis-angle (3,) float64 of ``rotation_z(angle) @ Rodrigues(rotvec)`` (quaternions;
+    the result has an angle in [0, pi])."""
+    qz = np.array([np.cos(0.5 * angle), 0.0, 0.0, np.sin(0.5 * angle)])
+    return _rotvec_from_quat(_quat_mul(qz, _quat_from_rotvec(rotvec)))
 
 
 def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ import numpy as np
 
 from .._optional import require
 from ..errors import ConfigError, DatasetError
-from .augment import left_multiply_axis_angle, rotate_image, rotation_z
+from .augment import left_multiply_z, rotate_image, rotation_z
 from .reader import ShardReader, cyclic_window, resolve_source
 
 torch = require("torch")
@@ -116,9 +116,16 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         self.image = bool(image)
         if normalize is True:
             normalize = (IMAGENET_MEAN, IMAGENET_STD)
-        self.normalize = (None if normalize is False else
-                          (np.asarray(normalize[0], np.float32).reshape(3, 1, 1),
-                           np.asarray(normalize[1], np.float32).reshape(3, 1, 1)))
+        if normalize is False:
+            normalize = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+        mean = np.asarray(normalize[0], np.float64).reshape(3, 1, 1)
+        std = np.asarray(normalize[1], np.float64).reshape(3, 1, 1)
+        if mean.size != 3 or std.size != 3 or not (std > 0).all():
+            raise ConfigError(f"normalize must be True, False or (mean[3], std[3]), got "
+                              f"{normalize!r}")
+        #: image = uint8 * _img_scale + _img_bias == (uint8 / 255 - mean) / std
+        self._img_scale = (1.0 / (255.0 * std)).astype(np.float32)
+        self._img_bias = (-mean / std).astype(np.float32)
         self.seed = int(seed)
         self.epoch = 0
         self.return_indices = bool(return_indices)
@@ -272,7 +279,7 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         wrist = R @ meta["wrist_cam"][row].astype(np.float64)
         pose = meta["mano_pose"][row].astype(np.float64).copy()
         if angle:
-            pose[:3] = left_multiply_axis_angle(R, pose[:3])
+            pose[:3] = left_multiply_z(angle, pose[:3])
         t = R @ meta["object_translation_wrist"][row].astype(np.float64)
         f32 = lambda a: torch.from_numpy(np.asarray(a, np.float32))  # noqa: E731
         out.update({
@@ -297,13 +304,12 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
             raise DatasetError(f"{self.reader.paths[k]}: sample row {row} has no embedded "
                                "image (built with --no-images?); use image=False")
         with Image.open(io.BytesIO(data)) as im:
-            a = np.asarray(im.convert("RGB"))
-        if angle:
-            a = rotate_image(a, K, R)
-        x = a.transpose(2, 0, 1).astype(np.float32) * (1.0 / 255.0)
-        if self.normalize is not None:
-            x = (x - self.normalize[0]) / self.normalize[1]
-        return torch.from_numpy(np.ascontiguousarray(x))
+            im = im.convert("RGB")
+            if angle:
+                im = rotate_image(im, K, R)
+            a = np.asarray(im)
+        x = np.ascontiguousarray(a.transpose(2, 0, 1)) * self._img_scale + self._img_bias
+        return torch.from_numpy(x)
 
 
 class EpochSampler(torch.utils.data.Sampler):

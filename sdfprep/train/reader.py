@@ -159,16 +159,17 @@ class ShardReader:
         self._pid = None
         self._files: dict = {}
         self._meta: dict = {}
+        self._ds: dict = {}
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        d["_files"], d["_meta"], d["_pid"] = {}, {}, None
+        d["_files"], d["_meta"], d["_ds"], d["_pid"] = {}, {}, {}, None
         return d
 
     def _check_pid(self):
         pid = os.getpid()
         if self._pid != pid:  # a forked child must never use its parent's handles
-            self._files, self._meta, self._pid = {}, {}, pid
+            self._files, self._meta, self._ds, self._pid = {}, {}, {}, pid
 
     def file(self, k: int):
         """The open h5py file of shard ``k`` (opened on first use in this process)."""
@@ -197,13 +198,23 @@ class ShardReader:
              triangles: bool = False):
         """Rows ``[start, stop)`` of shard ``k``: points (n, 5) float32 and optionally labels
         (n, 3) uint8 and hand triangles (n,) int16 (one slice each)."""
-        f = self.file(k)
-        out = [f["points"][start:stop]]
+        ds = self._datasets(k)
+        out = [ds[0][start:stop]]
         if labels:
-            out.append(f["point_labels"][start:stop])
+            out.append(ds[1][start:stop])
         if triangles:
-            out.append(f["hand_triangle"][start:stop])
+            out.append(ds[2][start:stop])
         return out
+
+    def _datasets(self, k: int):
+        """(points, point_labels, hand_triangle) h5py datasets of shard ``k``, looked up once
+        (a group lookup costs about as much as a small read)."""
+        self._check_pid()
+        ds = self._ds.get(k)
+        if ds is None:
+            f = self.file(k)
+            ds = self._ds[k] = (f["points"], f["point_labels"], f["hand_triangle"])
+        return ds
 
     def payload(self, k: int, name: str, row: int) -> bytes:
         """The ``images`` or ``meta_json`` bytes of sample ``row`` of shard ``k``."""
@@ -211,7 +222,13 @@ class ShardReader:
         if off is None:
             return b""
         s, e = int(off[row]), int(off[row + 1])
-        return self.file(k)[name][s:e].tobytes() if e > s else b""
+        if e <= s:
+            return b""
+        key = (k, name)
+        ds = self._ds.get(key)
+        if ds is None:
+            ds = self._ds[key] = self.file(k)[name]
+        return ds[s:e].tobytes()
 
     def meta_json(self, k: int, row: int) -> dict:
         b = self.payload(k, "meta_json", row)
@@ -223,7 +240,7 @@ class ShardReader:
                 f.close()
             except Exception:  # noqa: BLE001 - closing a dead handle must not raise
                 pass
-        self._files, self._meta = {}, {}
+        self._files, self._meta, self._ds = {}, {}, {}
 
 
 def cyclic_window(reader: ShardReader, k: int, start: int, stop: int, offset: int, n: int,
