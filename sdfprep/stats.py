@@ -195,7 +195,7 @@ def plot_stats(stats: dict, path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
     for name in ("sdf_hand", "sdf_obj"):
         axes[0].stairs(h[name], edges, label=name)
-    axes[0].set_xlabel("signed distance (mm), negative inside")
+    axes[0].set_xlabel("signed distance (mm), negative inside; tails clipped to the end bins")
     axes[0].set_ylabel(f"points ({h['from_samples']} samples)")
     axes[0].legend()
     counts = stats["counts"]

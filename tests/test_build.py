@@ -119,6 +119,15 @@ def test_stats(built):
     assert s["bytes"]["per_kept_sample"] < 0.9e6
 
 
+def test_stats_plot(built, tmp_path):
+    pytest.importorskip("matplotlib", reason="stats --plot needs matplotlib (the plot extra)")
+    from sdfprep.stats import plot_stats
+
+    out, *_ = built
+    plot_stats(compute_stats(out), tmp_path / "stats.png")
+    assert (tmp_path / "stats.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_resume_rebuilds_only_broken_shards(built, tmp_path):
     out, reader, cfg, _ = built
     ref = content_hashes(out)

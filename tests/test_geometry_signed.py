@@ -230,3 +230,28 @@ def test_far_from_origin_metres_frame():
 def test_bad_meshes_raise_mesh_error(vertices, faces, message):
     with pytest.raises(MeshError, match=message):
         signed_distance(vertices, faces, np.zeros((1, 3)))
+
+
+def _posed_stand_in_hand(curl: float):
+    from sdfprep.mano import close_wrist, mano_forward, model_from_dict
+    from sdfprep.mano.synthetic import make_synthetic_mano
+
+    model = model_from_dict(make_synthetic_mano("right"), source="<syn>", side="right")
+    pose = np.zeros(48)
+    # flex every finger joint about the same axis: a fist whose fingers press into the palm
+    pose[3:] = np.tile([0.0, 0.0, curl], 15)
+    out = mano_forward(model, pose, pose_format="axisang", flat_hand_mean=True)
+    return out.vertices, close_wrist(model.faces)
+
+
+@pytest.mark.parametrize("curl", [0.0, 1.6], ids=["open hand", "self-intersecting fist"])
+def test_closed_hand_against_libigl(curl):
+    """The MANO-topology stand-in closed at the wrist; in a tight fist its fingers overlap."""
+    v, f = _posed_stand_in_hand(curl)
+    assert sdfprep.mesh_topology(v, f).is_closed
+    p = fx.deepsdf_points(v, f, n_surface=6000, seed=40 + int(curl * 10))
+    res, dist, w = check_against_libigl(v, f, p, "ray_winding")
+    if curl:
+        overlap = w > 1.5
+        assert overlap.sum() > 0, "the fist must self-intersect for this test to mean anything"
+        assert (res.distance[overlap] < 0).all()
