@@ -246,8 +246,8 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         meta = self.reader.meta(k)
         off = meta["point_offsets"][row]
         radius = float(meta["norm_radius"][row])
-        angle = (float(rng.uniform(-1.0, 1.0)) * math.radians(self.rotation_deg)
-                 if self.augment and self.rotation_deg > 0 else 0.0)
+        u = float(rng.uniform(-1.0, 1.0))  # drawn always: the windows do not depend on augment
+        angle = u * math.radians(self.rotation_deg) if self.augment else 0.0
         R = rotation_z(angle)
         S2 = self.scale_factor / 2.0
         obj_lab = self.object_labels == "nearest"
