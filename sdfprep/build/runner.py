@@ -23,7 +23,9 @@ import concurrent.futures as cf
 import json
 import logging
 import os
+import secrets
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -34,17 +36,14 @@ from .. import __version__
 from ..errors import ConfigError, SdfprepError
 from ..geometry.double_sided import DoubleSidedCache
 from ..shards import ShardWriter, file_sha256
-from ..threads import pin_threads
 from .config import FORMAT_VERSION, BuildConfig, config_hash
+from .executors import _worker_init  # noqa: F401  (kept importable from here)
+from .executors import DEFAULT_WORKER_TIMEOUT, make_executor, worker_lost
 from .process import SampleOutcome, process_sample
 
 log = logging.getLogger(__name__)
 
 _worker_caches: dict[str, DoubleSidedCache] = {}
-
-
-def _worker_init(threads: int) -> None:
-    pin_threads(threads)
 
 
 @dataclass
@@ -76,7 +75,9 @@ def _reason_key(reason: str) -> str:
 
 
 def _write_json(path: Path, payload) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    # unique temporary name: several hosts may write the same shard's record (a rerun while
+    # workers of a killed driver finish their task); the last rename wins, whole
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}-{secrets.token_hex(4)}")
     tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
@@ -85,16 +86,25 @@ def _write_json(path: Path, payload) -> None:
 
 def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir: str,
                 chash: str, threads: int | None = 1) -> dict:
-    """Build one shard (runs in a worker process). Returns the shard's status record."""
+    """Build one shard (runs in a worker process). Returns the shard's status record.
+
+    The file is written under a unique temporary name (``shard-XXXXX.h5.tmp-<pid>-<random>``,
+    itself staged by :class:`~sdfprep.shards.ShardWriter` as ``...tmp``), fsynced and renamed
+    to ``shard-XXXXX.h5``; then the record ``shard-XXXXX.json`` is written the same way. Two
+    writers of one shard (a task lost by the driver but still running on a cluster, and its
+    resubmission) never write to the same file.
+    """
     out = Path(out_dir)
     cache_dir = str(out / "cache" / "double_sided")
     cache = _worker_caches.get(cache_dir)
     if cache is None:
         cache = _worker_caches[cache_dir] = DoubleSidedCache(cache_dir, config.double_sided)
     shard_path = out / "shards" / f"{shard_name(index)}.h5"
+    staging = shard_path.with_name(
+        f"{shard_path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     attrs = {"dataset": reader.dataset, "split": reader.split, "shard_index": index,
              "config_json": json.dumps(config.to_dict(), sort_keys=True), "config_hash": chash}
-    writer = ShardWriter(shard_path, attrs, precision=config.precision,
+    writer = ShardWriter(staging, attrs, precision=config.precision,
                          compression=config.compression,
                          compression_level=config.compression_level)
     entries = []
@@ -131,11 +141,18 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
     except BaseException:
         writer.abort()
         raise
+    try:
+        os.replace(staging, shard_path)
+        st = shard_path.stat()
+    except BaseException:
+        staging.unlink(missing_ok=True)
+        raise
     record = {"shard_index": index, "file": f"shards/{shard_name(index)}.h5", "sha256": digest,
-              "bytes": shard_path.stat().st_size, "config_hash": chash, "ids": list(ids),
+              "bytes": st.st_size, "config_hash": chash, "ids": list(ids),
               "samples": entries, "sdfprep_version": __version__}
     _write_json(out / "shards" / f"{shard_name(index)}.json", record)
-    return record
+    # which file this record describes (not stored): the driver checks it is still the one
+    return {**record, "_file_id": [st.st_dev, st.st_ino]}
 
 
 def _valid_record(out: Path, index: int, ids: list[str], chash: str, verify: bool) -> dict | None:
@@ -166,7 +183,9 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
               overwrite: bool = False, verify: bool = True,
               progress: Callable[[int, int, dict], None] | None = None,
               executor: cf.Executor | None = None, reader_options: dict | None = None,
-              retries: int = 2) -> BuildReport:
+              retries: int = 2, scheduler: str | None = None,
+              scheduler_file: str | None = None,
+              worker_timeout: float = DEFAULT_WORKER_TIMEOUT) -> BuildReport:
     """Build (or resume) a sharded output directory from a reader.
 
     Parameters
@@ -186,11 +205,30 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     progress : callable(done, total, counts), optional
         Called after each shard.
     executor : concurrent.futures.Executor, optional
-        Run shard tasks on this executor instead of a local process pool.
+        Run shard tasks on this executor instead of a local process pool (one from
+        :func:`~sdfprep.build.executors.make_executor`, or any ``Executor``: one without
+        ``restart()`` cannot recover from ``BrokenProcessPool``).
     reader_options : dict, optional
         Reader settings that change the output (hashed with the build config; paths are not).
     retries : int
-        How many times a shard whose worker died is resubmitted.
+        How many times a shard whose worker was lost (killed, preempted, out of memory) is
+        resubmitted before all its samples are recorded as failed with the reason. Errors a
+        task raises itself (a full disk) are not retried: the shard is recorded as failed
+        and a rerun builds it.
+    scheduler : str, optional
+        Address of a Dask scheduler (``tcp://host:8786``): shard tasks run on that cluster.
+        Needs ``distributed`` (``pip install 'sdfprep[cluster]'``); see docs/cluster.md.
+    scheduler_file : str, optional
+        A Dask scheduler file on a shared filesystem, instead of ``scheduler``.
+    worker_timeout : float
+        Dask only: seconds with no worker connected before the remaining shards are recorded
+        as failed (the build never waits forever).
+
+    Raises
+    ------
+    ConfigError
+        Another configuration in ``out_dir`` (without ``overwrite``), both ``scheduler`` and
+        ``scheduler_file``, or no reachable scheduler.
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -246,17 +284,26 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
             progress(done, len(ids), counts)
 
     failed_shards: dict[int, str] = {}
+    if executor is not None and (scheduler or scheduler_file):
+        raise ConfigError("give either an executor or a Dask scheduler, not both")
+    dask = bool(scheduler or scheduler_file)
     if todo:
-        if executor is None and workers <= 1:
+        if executor is None and workers <= 1 and not dask:
             for k in todo:
                 try:
                     finished(build_shard(reader, config, k, chunks[k], str(out), chash))
                 except (OSError, SdfprepError) as exc:  # e.g. the disk is full
                     failed_shards[k] = f"shard failed: {type(exc).__name__}: {exc}"
                     log.error("shard %d failed: %s", k, exc)
-        else:
-            failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash, workers,
+        elif executor is not None:
+            failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash,
                                           executor, finished, retries)
+        else:
+            with make_executor(scheduler, scheduler_file, workers,
+                               worker_timeout=worker_timeout) as ex:
+                failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash,
+                                              ex, finished, retries)
+        _check_published(out, records, chunks, chash, failed_shards)
 
     # Shards that could not be written: every sample of theirs is failed, with the reason.
     for k, why in failed_shards.items():
@@ -271,56 +318,160 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     return report
 
 
-def _run_parallel(reader, config, chunks, todo, out, chash, workers, executor, finished,
+def _check_published(out: Path, records: dict, chunks, chash: str, failed: dict) -> None:
+    """Shards built in this run must still be the files their records describe.
+
+    A task the driver lost (its worker vanished from the scheduler) may still finish on a
+    cluster and rename its own copy over the resubmitted one: same samples, different file
+    bytes (timings). Then the record on disk, if it matches the file, is taken instead.
+    """
+    for k, rec in list(records.items()):
+        file_id = rec.pop("_file_id", None)
+        if file_id is None:
+            continue
+        try:
+            st = (out / rec["file"]).stat()
+            same = [st.st_dev, st.st_ino] == file_id
+        except OSError:
+            same = False
+        if same:
+            continue
+        other = _valid_record(out, k, chunks[k], chash, verify=True)
+        if other is not None:
+            log.warning("shard %d was replaced by another writer of the same shard; using "
+                        "its record", k)
+            records[k] = other
+        else:
+            del records[k]
+            failed[k] = ("shard failed: its file was replaced during the build by another "
+                         "writer; rerun to rebuild it")
+            log.error("shard %d: %s", k, failed[k])
+
+
+def _run_parallel(reader, config, chunks, todo, out, chash, executor, finished,
                   retries) -> dict[int, str]:
-    """Shard tasks on a process pool (or a given executor), bounded in flight, with retries."""
+    """Shard tasks on an executor, bounded in flight; lost workers retried, then given up.
+
+    Returns ``{shard index: reason}`` of the shards that could not be built.
+
+    Blame: on Dask the scheduler says which task was on a worker that died, so that shard is
+    charged one attempt. On the local pool a dead process breaks every task in flight, so
+    those shards are only *suspects*: each is then run alone, and a pool that breaks with one
+    task in flight charges that task. A shard charged more than ``retries`` times is failed.
+    """
     failed: dict[int, str] = {}
     attempts = {k: 0 for k in todo}
-    pending = list(todo)
-    own_pool = executor is None
-    while pending:
-        pool = executor or cf.ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                                  initargs=(1,))
-        broken = False
-        in_flight: dict[cf.Future, int] = {}
-        queue = list(pending)
-        pending = []
+    suspects: set[int] = set()
+    queue = deque(todo)
+    in_flight: dict[cf.Future, int] = {}
+    shared = getattr(executor, "shares_failures", True)
+    capacity = getattr(executor, "capacity", None)
+    worker_timeout = getattr(executor, "worker_timeout", None)
+    no_workers_since = None
+
+    def charge(k, why):
+        attempts[k] += 1
+        if attempts[k] > retries:
+            failed[k] = f"shard failed: {why}; gave up after {attempts[k]} attempt(s)"
+            log.error("shard %d: %s", k, failed[k])
+        else:
+            log.warning("shard %d: %s; resubmitting (attempt %d of %d)", k, why,
+                        attempts[k] + 1, retries + 1)
+            queue.appendleft(k)
+
+    def submit(k):
         try:
-            while queue or in_flight:
-                while queue and len(in_flight) < 2 * max(1, workers):
-                    k = queue.pop(0)
-                    attempts[k] += 1
-                    in_flight[pool.submit(build_shard, reader, config, k, chunks[k], out, chash)] = k
-                done_set, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
-                for fut in done_set:
-                    k = in_flight.pop(fut)
-                    try:
-                        finished(fut.result())
-                    except cf.process.BrokenProcessPool as exc:
-                        broken = True
-                        if attempts[k] <= retries:
-                            pending.append(k)
-                        else:
-                            failed[k] = f"shard failed: worker died ({exc})"
-                    except (OSError, SdfprepError) as exc:
+            fut = executor.submit(build_shard, reader, config, k, chunks[k], out, chash)
+        except cf.process.BrokenProcessPool as exc:
+            return exc
+        except RuntimeError as exc:  # the executor (Dask client) is shut down
+            charge(k, f"cannot submit the task ({exc})")
+            return None
+        in_flight[fut] = k
+        return None
+
+    while queue or in_flight:
+        # submit: suspects of a broken pool alone, others up to the executor's capacity
+        broken_at_submit = None
+        while queue and broken_at_submit is None:
+            k = queue[0]
+            if shared and k in suspects:
+                if in_flight:
+                    break
+                queue.popleft()
+                broken_at_submit = submit(k)
+                break
+            if any(s in suspects for s in in_flight.values()):
+                break
+            limit = capacity() if capacity else 2
+            if len(in_flight) >= limit:
+                break
+            queue.popleft()
+            broken_at_submit = submit(k)
+        if broken_at_submit is not None:  # a pool already broken refuses new tasks
+            queue.appendleft(k)
+            if not hasattr(executor, "restart"):
+                for j in list(queue) + list(in_flight.values()):
+                    failed[j] = f"shard failed: worker process died ({broken_at_submit})"
+                return failed
+            executor.restart()
+            continue
+        if not in_flight:
+            continue
+        done, _ = cf.wait(in_flight, timeout=2.0, return_when=cf.FIRST_COMPLETED)
+        if not done:
+            if worker_timeout is not None and executor.n_workers() == 0:
+                no_workers_since = no_workers_since or time.monotonic()
+                if time.monotonic() - no_workers_since > worker_timeout:
+                    why = (f"shard failed: no Dask worker connected for {worker_timeout:.0f} s")
+                    log.error("%s; giving up %d shard(s)", why, len(queue) + len(in_flight))
+                    for fut, j in in_flight.items():
+                        fut.cancel()
+                        failed[j] = why
+                    for j in queue:
+                        failed[j] = why
+                    return failed
+            else:
+                no_workers_since = None
+            continue
+        no_workers_since = None
+        broken = None
+        for fut in done:
+            k = in_flight.pop(fut)
+            try:
+                finished(fut.result())
+                continue
+            except (Exception, cf.CancelledError) as exc:
+                lost = worker_lost(exc)
+                if lost is None:
+                    if isinstance(exc, (OSError, SdfprepError)):  # e.g. the disk is full
                         failed[k] = f"shard failed: {type(exc).__name__}: {exc}"
                         log.error("shard %d failed: %s", k, exc)
-                if broken:
-                    # every other in-flight task of a broken pool is lost too: resubmit
-                    for k in in_flight.values():
-                        if attempts[k] <= retries:
-                            pending.append(k)
-                        else:
-                            failed[k] = "shard failed: worker died"
-                    pending.extend(queue)
-                    log.warning("a worker process died; restarting the pool for %d shard(s)",
-                                len(pending))
-                    break
-        finally:
-            if own_pool:
-                pool.shutdown(wait=not broken, cancel_futures=True)
-        if not broken:
-            break
+                        continue
+                    raise
+            if shared and isinstance(exc, cf.process.BrokenProcessPool):
+                broken = broken or (lost, [])
+                broken[1].append(k)
+            else:
+                charge(k, lost)
+        if broken is not None:
+            # every other task in flight on a broken pool is lost too
+            lost, ks = broken
+            ks += list(in_flight.values())
+            in_flight.clear()
+            if len(ks) == 1:
+                charge(ks[0], lost)
+            else:
+                log.warning("a worker process died with %d shard(s) in flight; running each "
+                            "of them alone to find the culprit", len(ks))
+                suspects.update(ks)
+                for j in sorted(ks, reverse=True):
+                    queue.appendleft(j)
+            if not hasattr(executor, "restart"):
+                for j in list(queue):
+                    failed[j] = f"shard failed: {lost} (the executor cannot be restarted)"
+                return failed
+            executor.restart()
     return failed
 
 

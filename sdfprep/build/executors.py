@@ -1,0 +1,258 @@
+"""Where shard tasks run: the local process pool (default) or an existing Dask cluster.
+
+Both are ``concurrent.futures.Executor`` objects, so :func:`~sdfprep.build.runner.run_build`
+drives them with one loop. Each adds what the loop needs to survive lost workers:
+
+``capacity()``
+    How many shard tasks to keep in flight (2 x the worker threads), so the driver never
+    holds the futures of the whole dataset.
+``shares_failures``
+    True for the local pool: one dead worker process breaks every task in flight
+    (``BrokenProcessPool``) without saying which task killed it. False for Dask: the
+    scheduler tells which task was on the worker that died (``KilledWorker``).
+``restart()``
+    A fresh pool after ``BrokenProcessPool`` (the local pool only).
+``n_workers()``
+    Workers connected now (Dask only), so a cluster whose workers are all gone does not
+    make the build wait forever.
+
+Dask is imported only when a scheduler is given: ``import sdfprep`` and a local build never
+import ``distributed``.
+
+Retry policy (one, sdfprep's): a shard whose task was lost with its worker is resubmitted
+up to ``retries`` times (``run_build``), then recorded as failed with the reason. Tasks are
+submitted to Dask with ``retries=0``: a task that *raised* is a deterministic error of that
+shard (recorded as such), never re-run by Dask. Below sdfprep, the Dask scheduler itself
+reschedules the tasks of a worker that died, up to ``distributed.scheduler.allowed-failures``
+times (default 3), before it reports ``KilledWorker``; sdfprep counts a ``KilledWorker`` as one
+failed attempt. Start the scheduler with ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=0``
+to make sdfprep's ``retries`` the only count (see ``docs/cluster.md``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import logging
+import sys
+import time
+from pathlib import Path
+
+from .._optional import require
+from ..errors import ConfigError
+from ..threads import pin_threads
+
+log = logging.getLogger(__name__)
+
+#: Seconds a Dask build waits with no worker connected before it gives the remaining shards up.
+DEFAULT_WORKER_TIMEOUT = 600.0
+
+
+def _worker_init(threads: int) -> None:
+    pin_threads(threads)
+
+
+class LocalPool(cf.Executor):
+    """A process pool (one native thread per process) that can be restarted after a crash.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes.
+    """
+
+    shares_failures = True
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+        self._pool = self._new_pool()
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(max_workers=self.workers, initializer=_worker_init,
+                                      initargs=(1,))
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        return self._pool.submit(fn, *args, **kwargs)
+
+    def capacity(self) -> int:
+        """Tasks to keep in flight: 2 per worker process."""
+        return 2 * self.workers
+
+    def restart(self) -> None:
+        """Drop a broken pool (its processes are gone or going) and start a fresh one."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_pool()
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+def _pin_threads_plugin():
+    """A ``distributed.WorkerPlugin`` pinning native libraries to one thread on each worker.
+
+    Defined on demand (``distributed`` is optional); cloudpickle ships the class by value,
+    so workers need sdfprep installed but nothing else registered.
+    """
+    distributed = require("distributed")
+
+    class SdfprepPinThreads(distributed.WorkerPlugin):
+        name = "sdfprep-pin-threads"
+
+        def setup(self, worker):
+            from sdfprep.threads import pin_threads as _pin
+
+            _pin(1)
+            nthreads = getattr(worker.state, "nthreads", None) if hasattr(worker, "state") \
+                else getattr(worker, "nthreads", None)
+            if nthreads and nthreads > 1:
+                logging.getLogger("sdfprep.build.executors").warning(
+                    "Dask worker %s runs %d threads; sdfprep expects --nthreads 1 (one "
+                    "process per core)", getattr(worker, "address", "?"), nthreads)
+
+    return SdfprepPinThreads()
+
+
+class DaskExecutor(cf.Executor):
+    """Shard tasks on a ``distributed.Client`` (its ``concurrent.futures`` executor).
+
+    Parameters
+    ----------
+    client : distributed.Client
+    worker_timeout : float
+        Seconds without any connected worker after which :meth:`n_workers` callers (the
+        runner) give the remaining shards up as failed instead of waiting forever.
+    """
+
+    shares_failures = False
+
+    def __init__(self, client, worker_timeout: float = DEFAULT_WORKER_TIMEOUT):
+        self.client = client
+        self.worker_timeout = float(worker_timeout)
+        # pure=False: a resubmitted shard is a new task, not the erred one again;
+        # retries=0: sdfprep's retry policy is the only one (module docstring).
+        self._ex = client.get_executor(pure=False, retries=0)
+        self._threads = (0, -1e9)  # (total worker threads, when asked)
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        return self._ex.submit(fn, *args, **kwargs)
+
+    def _total_threads(self) -> int:
+        value, when = self._threads
+        if time.monotonic() - when > 2.0:
+            try:
+                value = int(sum(self.client.nthreads().values()))
+            except Exception as exc:  # scheduler unreachable: keep the last value
+                log.debug("cannot ask the scheduler for its workers: %s", exc)
+            self._threads = (value, time.monotonic())
+        return value
+
+    def capacity(self) -> int:
+        """Tasks to keep in flight: 2 per worker thread of the cluster now (at least 2)."""
+        return max(2, 2 * self._total_threads())
+
+    def n_workers(self) -> int:
+        """Worker threads connected now (0: none; the runner then waits ``worker_timeout``)."""
+        return self._total_threads()
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._ex.shutdown(wait=wait and not cancel_futures)
+
+
+def worker_lost(exc: BaseException) -> str | None:
+    """Why a task's worker was lost, or None when ``exc`` is the task's own error.
+
+    A worker lost (killed, preempted, out of memory) shows as ``BrokenProcessPool`` on the
+    local pool; on Dask as ``KilledWorker``, ``CommClosedError`` or a cancelled future
+    (scheduler connection lost). Dask's classes are checked only if ``distributed`` is
+    already imported.
+    """
+    if isinstance(exc, cf.process.BrokenProcessPool):
+        return f"worker process died ({exc})"
+    if isinstance(exc, cf.CancelledError):
+        return "task cancelled (worker or scheduler connection lost)"
+    if "distributed" in sys.modules:
+        from distributed import KilledWorker
+        from distributed.comm.core import CommClosedError
+
+        if isinstance(exc, KilledWorker):
+            return f"Dask worker lost ({exc})"
+        if isinstance(exc, CommClosedError):
+            return f"Dask connection closed ({exc})"
+        try:
+            from distributed.client import FutureCancelledError
+        except ImportError:  # older distributed
+            FutureCancelledError = ()
+        if FutureCancelledError and isinstance(exc, FutureCancelledError):
+            return f"Dask task cancelled ({exc})"
+    return None
+
+
+@contextlib.contextmanager
+def make_executor(scheduler: str | None = None, scheduler_file: str | None = None,
+                  workers: int = 1, *, worker_timeout: float = DEFAULT_WORKER_TIMEOUT,
+                  connect_timeout: float = 30.0):
+    """The executor shard tasks run on, as a context manager.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``).
+    scheduler_file : str, optional
+        Path of a Dask scheduler file (``dask scheduler --scheduler-file FILE``) on a
+        shared filesystem. At most one of ``scheduler`` and ``scheduler_file``.
+    workers : int
+        Processes of the local pool (ignored with a scheduler: the cluster's workers count).
+    worker_timeout : float
+        Dask only: seconds with no worker connected before the remaining shards are given up.
+    connect_timeout : float
+        Dask only: seconds to wait for the scheduler.
+
+    Yields
+    ------
+    concurrent.futures.Executor
+        :class:`LocalPool` without a scheduler, else :class:`DaskExecutor`. Leaving the
+        context shuts the pool down, or closes the Dask client (never the cluster).
+
+    Raises
+    ------
+    ConfigError
+        Both a scheduler and a scheduler file, a missing scheduler file, or no scheduler
+        reachable.
+    MissingDependencyError
+        A scheduler is given but ``distributed`` is not installed (``pip install
+        'sdfprep[cluster]'``).
+    """
+    if scheduler and scheduler_file:
+        raise ConfigError("give either --scheduler or --scheduler-file, not both")
+    if not scheduler and not scheduler_file:
+        pool = LocalPool(workers)
+        try:
+            yield pool
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        return
+    if scheduler_file and not Path(scheduler_file).is_file():
+        raise ConfigError(f"Dask scheduler file {scheduler_file} does not exist (it is written "
+                          f"by 'dask scheduler --scheduler-file {scheduler_file}')")
+    distributed = require("distributed")
+    where = scheduler or f"scheduler file {scheduler_file}"
+    try:
+        if scheduler:
+            client = distributed.Client(scheduler, timeout=connect_timeout,
+                                        set_as_default=False)
+        else:
+            client = distributed.Client(scheduler_file=scheduler_file, timeout=connect_timeout,
+                                        set_as_default=False)
+    except (OSError, ValueError) as exc:  # TimeoutError is an OSError
+        raise ConfigError(f"cannot connect to the Dask scheduler ({where}): {exc}") from exc
+    try:
+        client.register_plugin(_pin_threads_plugin())
+        ex = DaskExecutor(client, worker_timeout=worker_timeout)
+        log.info("Dask scheduler %s: %d worker thread(s) connected (dashboard %s)",
+                 client.scheduler.address, ex.n_workers(), client.dashboard_link)
+        try:
+            yield ex
+        finally:
+            ex.shutdown(wait=False, cancel_futures=True)
+    finally:
+        client.close()
