@@ -159,6 +159,13 @@ def build_options(fn):
                      help="Replace an output built with a different configuration."),
         click.option("--no-verify", is_flag=True,
                      help="Reuse finished shards without re-hashing them."),
+        click.option("--scheduler", default=None, metavar="ADDRESS",
+                     help="Run the shard tasks on this Dask scheduler (tcp://host:8786) "
+                          "instead of local processes; needs sdfprep[cluster]. See "
+                          "docs/cluster.md."),
+        click.option("--scheduler-file", default=None, type=click.Path(dir_okay=False),
+                     help="Dask scheduler file on a shared filesystem (instead of "
+                          "--scheduler)."),
     ]
     for opt in reversed(opts):
         fn = opt(fn)
@@ -188,7 +195,8 @@ def _run(reader, config, kw: dict, reader_options: dict):
         report = run_build(reader, config, kw["out_dir"], workers=kw["workers"],
                            limit=kw["limit"], overwrite=kw["overwrite"],
                            verify=not kw["no_verify"], progress=progress,
-                           reader_options=reader_options)
+                           reader_options=reader_options, scheduler=kw["scheduler"],
+                           scheduler_file=kw["scheduler_file"])
     finally:
         progress.close()
     rej = ", ".join(f"{k} {v}" for k, v in sorted(report.rejected.items())) or "none"

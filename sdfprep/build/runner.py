@@ -230,6 +230,10 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         Another configuration in ``out_dir`` (without ``overwrite``), both ``scheduler`` and
         ``scheduler_file``, or no reachable scheduler.
     """
+    if executor is not None and (scheduler or scheduler_file):
+        raise ConfigError("give either an executor or a Dask scheduler, not both")
+    if scheduler and scheduler_file:
+        raise ConfigError("give either --scheduler or --scheduler-file, not both")
     t0 = time.perf_counter()
     out = Path(out_dir)
     (out / "shards").mkdir(parents=True, exist_ok=True)
@@ -269,8 +273,11 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
             todo.append(k)
     reused = len(records)
     done = sum(len(r["ids"]) for r in records.values())
-    log.info("%s %s: %d samples in %d shards (%d reused, %d to build), %d worker(s)",
-             reader.dataset, reader.split, len(ids), len(chunks), reused, len(todo), workers)
+    dask = bool(scheduler or scheduler_file)
+    engine = (f"Dask scheduler {scheduler or scheduler_file}" if dask else
+              "a given executor" if executor is not None else f"{workers} worker process(es)")
+    log.info("%s %s: %d samples in %d shards (%d reused, %d to build) on %s",
+             reader.dataset, reader.split, len(ids), len(chunks), reused, len(todo), engine)
     counts = _count(records.values())
     if progress:
         progress(done, len(ids), counts)
@@ -284,9 +291,6 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
             progress(done, len(ids), counts)
 
     failed_shards: dict[int, str] = {}
-    if executor is not None and (scheduler or scheduler_file):
-        raise ConfigError("give either an executor or a Dask scheduler, not both")
-    dask = bool(scheduler or scheduler_file)
     if todo:
         if executor is None and workers <= 1 and not dask:
             for k in todo:
