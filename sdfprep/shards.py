@@ -169,7 +169,6 @@ class ShardWriter:
         values = dict(m)
         values["sample_id"] = outcome.sample_id
         values["seconds"] = outcome.seconds
-        g = self.file["samples"]
         for name, (shape, dt) in SAMPLE_FIELDS.items():
             v = values[name]
             if dt.startswith("S"):

@@ -22,6 +22,7 @@ import re
 
 import numpy as np
 
+from .._pickle import RestrictedUnpickler
 from ..errors import DatasetError, MeshError
 from ..geometry.mesh import as_mesh_arrays
 
@@ -58,47 +59,6 @@ def model_dir(shapenet_root: str, class_id: str, model_id: str) -> str:
 
 
 # ------------------------------------------------------------------ restricted unpickling
-def _allowed_globals() -> dict:
-    import builtins
-    import codecs
-
-    recon = np.ndarray.__reduce__(np.zeros(1))[0]  # numpy's multiarray._reconstruct
-    scalar = np.float64(0).__reduce__()[0]  # numpy's multiarray.scalar
-    allowed = {}
-    for mod in ("numpy.core.multiarray", "numpy._core.multiarray"):
-        allowed[(mod, "_reconstruct")] = recon
-        allowed[(mod, "scalar")] = scalar
-    allowed[("numpy", "ndarray")] = np.ndarray
-    allowed[("numpy", "dtype")] = np.dtype
-    for mod in ("builtins", "__builtin__"):
-        for name in ("list", "dict", "set", "frozenset", "tuple", "int", "float", "complex",
-                     "bool", "str", "bytes", "bytearray", "slice"):
-            if hasattr(builtins, name):
-                allowed[(mod, name)] = getattr(builtins, name)
-    allowed[("_codecs", "encode")] = codecs.encode  # protocol-2 bytes (latin-1 strings)
-    return allowed
-
-
-class _RestrictedUnpickler(pickle.Unpickler):
-    """Unpickler that resolves only numpy array/dtype/scalar reconstruction and builtin
-    containers; any other global (``os.system``, arbitrary classes) is refused."""
-
-    _allowed: dict | None = None
-
-    def find_class(self, module, name):
-        if module in ("numpy.dtypes", "numpy._core.dtypes") and name.endswith("DType"):
-            import numpy.dtypes as nd  # numpy >= 2 pickles dtypes by their DType class
-
-            if hasattr(nd, name):
-                return getattr(nd, name)
-        if _RestrictedUnpickler._allowed is None:
-            _RestrictedUnpickler._allowed = _allowed_globals()
-        try:
-            return _RestrictedUnpickler._allowed[(module, name)]
-        except KeyError:
-            raise pickle.UnpicklingError(f"global '{module}.{name}' is not allowed") from None
-
-
 def restricted_load(path: str, what: str = "pickle"):
     """Unpickle ``path`` allowing only numpy arrays/scalars and builtin containers.
 
@@ -122,7 +82,7 @@ def restricted_load(path: str, what: str = "pickle"):
     except OSError as exc:
         raise DatasetError(f"{what}: cannot read {path} ({exc})") from exc
     try:
-        return _RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
+        return RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except pickle.UnpicklingError as exc:
         raise DatasetError(f"{what}: refused or corrupt pickle {path} ({exc})") from exc
     except Exception as exc:  # pickle raises many types on corrupt input (EOF, struct, ...)

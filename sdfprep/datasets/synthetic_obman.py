@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._synthetic import random_rotation
 from .obman import CAM_EXTR, CAM_EXTR4, OBMAN_INTRINSICS, STORED_SHAPENET_PREFIX, ObManConfig
 from .shapenet import OBMAN_SYNSETS, parse_obj
 
@@ -423,17 +424,6 @@ def _hand_assets(mano_root: str):
     return model, faces, vlabel
 
 
-def _random_rotation(rng) -> np.ndarray:
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 @functools.lru_cache(maxsize=16)
 def _object_sdf(key, v_bytes, f_bytes):
     from ..geometry.signed import MeshSDF
@@ -536,7 +526,6 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
         (split_dir / sub).mkdir(parents=True, exist_ok=True)
 
     model, hand_faces, vlabel = _hand_assets(str(mano_root))
-    rng = np.random.Generator(np.random.PCG64(seed))
     result = SyntheticObMan(root, obman_root, shapenet_root, mano_root, split, [],
                             models={k: v[0] for k, v in written.items()})
 
@@ -553,7 +542,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
 
         # ---- hand, OpenCV camera frame
         pca = srng.normal(0.0, 0.6, 45)
-        R_g = _random_rotation(srng)
+        R_g = random_rotation(srng)
         grot = rotmat_to_axisang(R_g)
         out = mano_forward(model, np.concatenate([grot, pca]), flat_hand_mean=True)
         z = float(srng.uniform(0.5, 0.8))
@@ -563,7 +552,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
 
         # ---- object
         s = float(srng.uniform(0.08, 0.2))
-        R_o = _random_rotation(srng)
+        R_o = random_rotation(srng)
         p0 = hand_j[[0, 5, 9, 13, 17]].mean(axis=0)
         n = rodrigues(grot) @ np.array([0.0, -1.0, 0.0])  # palm normal (back of hand is +y)
         hand_sdf = MeshSDF(hand_v, hand_faces, name="synthetic hand")

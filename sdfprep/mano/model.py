@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._pickle import RestrictedUnpickler
 from ..errors import ModelFileError
 from .constants import (
     KINTREE_ROOT,
@@ -128,59 +129,17 @@ for _fmt in ("csc", "csr"):
         _SPARSE_STUBS[(_mod, f"{_fmt}_array")] = _cls
 
 
-def _allowed_globals():
-    import builtins
-    import codecs
-    import copyreg
+class _RestrictedUnpickler(RestrictedUnpickler):
+    refused = "is not allowed in a MANO model file"
 
-    recon = np.ndarray.__reduce__(np.zeros(1))[0]  # numpy's multiarray._reconstruct
-    scalar = np.float64(0).__reduce__()[0]
-    allowed = {}
-    for mod in ("numpy.core.multiarray", "numpy._core.multiarray"):
-        allowed[(mod, "_reconstruct")] = recon
-        allowed[(mod, "scalar")] = scalar
-    try:
-        frombuffer = np.ndarray.__reduce_ex__(np.zeros(1), 5)[0]
-        for mod in ("numpy.core.numeric", "numpy._core.numeric"):
-            allowed[(mod, "_frombuffer")] = frombuffer
-    except Exception:  # pragma: no cover - older numpy
-        pass
-    allowed[("numpy", "ndarray")] = np.ndarray
-    allowed[("numpy", "dtype")] = np.dtype
-    for mod in ("builtins", "__builtin__"):
-        for name in ("set", "frozenset", "list", "dict", "tuple", "object", "int", "float",
-                     "complex", "slice", "bytearray"):
-            allowed[(mod, name)] = getattr(builtins, name)
-    allowed[("copy_reg", "_reconstructor")] = copyreg._reconstructor
-    allowed[("copyreg", "_reconstructor")] = copyreg._reconstructor
-    allowed[("_codecs", "encode")] = codecs.encode
-    return allowed
-
-
-class _RestrictedUnpickler(pickle.Unpickler):
-    _allowed = None
-
-    def find_class(self, module, name):
+    def resolve_extra(self, module, name):
         if module == "chumpy.ch" and name == "Ch":
             return _CHUMPY_CH
         if module == "chumpy.reordering" and name == "Select":
             return _CHUMPY_SELECT
         if module.split(".")[0] == "chumpy":
             return _stub_class(module, name)  # reported as unsupported when used
-        if (module, name) in _SPARSE_STUBS:
-            return _SPARSE_STUBS[(module, name)]
-        if module.startswith("numpy.dtypes") or module.startswith("numpy._core.dtypes"):
-            import numpy.dtypes as nd
-
-            if hasattr(nd, name) and name.endswith("DType"):
-                return getattr(nd, name)
-        if _RestrictedUnpickler._allowed is None:
-            _RestrictedUnpickler._allowed = _allowed_globals()
-        try:
-            return _RestrictedUnpickler._allowed[(module, name)]
-        except KeyError:
-            raise pickle.UnpicklingError(
-                f"global '{module}.{name}' is not allowed in a MANO model file") from None
+        return _SPARSE_STUBS.get((module, name))
 
 
 def _value(obj, path: Path, key: str):
