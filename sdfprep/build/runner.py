@@ -167,7 +167,13 @@ def _valid_record(out: Path, index: int, ids: list[str], chash: str, verify: boo
     if rec.get("config_hash") != chash or rec.get("ids") != list(ids):
         return None
     h5 = out / rec["file"]
-    if not h5.exists():
+    try:
+        size = h5.stat().st_size
+    except OSError:
+        return None
+    if rec.get("bytes") is not None and size != rec["bytes"]:  # truncated: even unverified
+        log.warning("shard %s has %d bytes, its record says %d; rebuilding it", h5, size,
+                    rec["bytes"])
         return None
     if verify and file_sha256(h5) != rec.get("sha256"):
         log.warning("shard %s does not match its recorded hash; rebuilding it", h5)
@@ -259,8 +265,7 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
                 p.unlink()
     _write_json(build_json, {**identity, "config_hash": chash, "sdfprep_version": __version__,
                              "reader": getattr(reader, "describe", lambda: {})()})
-    for stale in (out / "shards").glob("*.tmp*"):
-        stale.unlink()
+    _remove_temporaries(out)
 
     chunks = _chunks(ids, config.shard_size)
     records: dict[int, dict] = {}
@@ -308,6 +313,8 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
                 failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash,
                                               ex, finished, retries)
         _check_published(out, records, chunks, chash, failed_shards)
+        # temporaries of tasks whose worker died (or was stopped with a broken pool)
+        _remove_temporaries(out)
 
     # Shards that could not be written: every sample of theirs is failed, with the reason.
     for k, why in failed_shards.items():
@@ -320,6 +327,18 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     report.shards_reused = reused
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def _remove_temporaries(out: Path) -> None:
+    """Delete half-written files (``*.tmp*``) in ``out/shards``: none can still be published.
+
+    At the start of a run they are left by a killed build; at the end by workers that died
+    mid-shard. A task the driver has lost that is still writing on a cluster then fails its
+    rename, which is harmless: its shard was resubmitted.
+    """
+    for stale in (out / "shards").glob("*.tmp*"):
+        log.debug("removing the temporary file %s", stale)
+        stale.unlink(missing_ok=True)
 
 
 def _check_published(out: Path, records: dict, chunks, chash: str, failed: dict) -> None:
@@ -446,6 +465,7 @@ def _run_parallel(reader, config, chunks, todo, out, chash, executor, finished,
                 finished(fut.result())
                 continue
             except (Exception, cf.CancelledError) as exc:
+                error = exc
                 lost = worker_lost(exc)
                 if lost is None:
                     if isinstance(exc, (OSError, SdfprepError)):  # e.g. the disk is full
@@ -453,7 +473,7 @@ def _run_parallel(reader, config, chunks, todo, out, chash, executor, finished,
                         log.error("shard %d failed: %s", k, exc)
                         continue
                     raise
-            if shared and isinstance(exc, cf.process.BrokenProcessPool):
+            if shared and isinstance(error, cf.process.BrokenProcessPool):
                 broken = broken or (lost, [])
                 broken[1].append(k)
             else:
