@@ -368,6 +368,27 @@ def _print_stats(s: dict) -> None:
             click.echo(f"    {prob}")
 
 
+@cli.command("export")
+@click.argument("out_dir", type=click.Path(exists=True, file_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["alignsdf", "gsdf-lmdb"]),
+              default="alignsdf", show_default=True,
+              help="alignsdf: sdf_hand/, sdf_obj/, norm/, meta/, rgb/ and split JSON (also what "
+                   "Grasping Field reads); gsdf-lmdb: gSDF's LMDB packing (needs lmdb).")
+@click.option("--to", "to_dir", type=click.Path(file_okay=False), required=True,
+              help="The reference's data/<dataset>/<split> folder.")
+@click.option("--no-images", is_flag=True, help="Do not write rgb/<id>.jpg (alignsdf).")
+@click.option("--limit", type=int, default=None, help="Only the first N kept samples.")
+def export_cmd(out_dir, fmt, to_dir, no_images, limit) -> None:
+    """Write a build in the layout existing AlignSDF / gSDF training code reads."""
+    from sdfprep.export import export
+
+    kw = {"limit": limit}
+    if fmt == "alignsdf":
+        kw["images"] = not no_images
+    r = export(out_dir, to_dir, format=fmt, **kw)
+    click.echo(f"exported {r['samples']} samples ({r['dataset']} {r['split']}) to {r['to_dir']}")
+
+
 @cli.group()
 def mano() -> None:
     """MANO model files (never shipped with sdfprep: download them from the MANO site)."""

@@ -15,7 +15,7 @@ In short, per shard file:
   so any contiguous window of a block is a uniform random draw from it;
 * ``samples/<field>`` (n, ...): per-sample metadata (ids, joints, MANO, object pose, camera,
   normalisation, filters' measurements, timings);
-* ``images`` (bytes) + ``image_offsets`` (n + 1) and ``meta_json`` + ``meta_json_offsets``:
+* ``images`` (bytes) + ``images_offsets`` (n + 1) and ``meta_json`` + ``meta_json_offsets``:
   variable-size payloads as flat byte arrays with offsets (no vlen types).
 
 Files are written to ``<name>.tmp``, flushed, fsynced and renamed: a shard file that exists
@@ -74,7 +74,7 @@ SAMPLE_FIELDS = {
     "sign_method": ((2,), "S16"),
 }
 
-POINT_CHUNK_ROWS = 8192
+POINT_CHUNK_ROWS = 1024
 
 
 def file_sha256(path: str | os.PathLike, block: int = 1 << 22) -> str:
