@@ -127,9 +127,11 @@ class ShardWriter:
         })
         f.attrs.update(attrs)
         pdt = "f2" if precision == "float16" else "f4"
-        extra = {"scaleoffset": 6} if precision == "1um" else {}
+        # At 1 um the scale-offset filter already packs each chunk to its minimal bit width;
+        # gzip on top saves nothing (measured) and halves read speed, so it is left out.
+        point_filters = {"scaleoffset": 6} if precision == "1um" else comp
         f.create_dataset("points", (0, 5), pdt, maxshape=(None, 5),
-                         chunks=(POINT_CHUNK_ROWS, 5), **comp, **extra)
+                         chunks=(POINT_CHUNK_ROWS, 5), **point_filters)
         f.create_dataset("hand_triangle", (0,), "i2", maxshape=(None,),
                          chunks=(POINT_CHUNK_ROWS,), **comp)
         f.create_dataset("point_labels", (0, 3), "u1", maxshape=(None, 3),
