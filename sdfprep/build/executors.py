@@ -35,7 +35,9 @@ import concurrent.futures as cf
 import contextlib
 import logging
 import sys
+import threading
 import time
+import uuid
 from pathlib import Path
 
 from .._optional import require
@@ -113,7 +115,7 @@ def _pin_threads_plugin():
 
 
 class DaskExecutor(cf.Executor):
-    """Shard tasks on a ``distributed.Client`` (its ``concurrent.futures`` executor).
+    """Shard tasks on a ``distributed.Client``, as ``concurrent.futures`` futures.
 
     Parameters
     ----------
@@ -128,13 +130,52 @@ class DaskExecutor(cf.Executor):
     def __init__(self, client, worker_timeout: float = DEFAULT_WORKER_TIMEOUT):
         self.client = client
         self.worker_timeout = float(worker_timeout)
-        # pure=False: a resubmitted shard is a new task, not the erred one again;
-        # retries=0: sdfprep's retry policy is the only one (module docstring).
-        self._ex = client.get_executor(pure=False, retries=0)
         self._threads = (0, -1e9)  # (total worker threads, when asked)
+        self._live: set = set()
+        self._lock = threading.Lock()
 
     def submit(self, fn, /, *args, **kwargs) -> cf.Future:
-        return self._ex.submit(fn, *args, **kwargs)
+        """Submit ``fn(*args)`` to the cluster; the Dask future is released once it is done.
+
+        Releasing at once matters: the scheduler recomputes a finished task whose result
+        was held by a worker that then died, as long as a client still wants it; a shard
+        task would then write its shard a second time.
+        """
+        name = getattr(fn, "__name__", "task")
+        # pure=False: a resubmitted shard is a new task, not the erred one again;
+        # retries=0: sdfprep's retry policy is the only one (module docstring).
+        dfut = self.client.submit(fn, *args, key=f"sdfprep-{name}-{uuid.uuid4().hex}",
+                                  pure=False, retries=0, **kwargs)
+        cf_fut: cf.Future = cf.Future()
+        with self._lock:
+            self._live.add(dfut)
+
+        def transfer(d):
+            try:
+                if d.status == "finished":
+                    value = d.result()
+                    if not cf_fut.cancelled():
+                        cf_fut.set_result(value)
+                elif not cf_fut.cancelled():
+                    if d.status == "cancelled":
+                        cf_fut.set_exception(cf.CancelledError(f"Dask task {d.key} cancelled"))
+                    else:
+                        cf_fut.set_exception(d.exception())
+            except BaseException as exc:  # e.g. the connection to the scheduler is gone
+                if not cf_fut.done():
+                    cf_fut.set_exception(exc)
+            finally:
+                with self._lock:
+                    self._live.discard(d)
+                d.release()
+
+        def cancel_task(f):
+            if f.cancelled():
+                dfut.cancel()
+
+        cf_fut.add_done_callback(cancel_task)
+        dfut.add_done_callback(transfer)
+        return cf_fut
 
     def _total_threads(self) -> int:
         value, when = self._threads
@@ -155,7 +196,13 @@ class DaskExecutor(cf.Executor):
         return self._total_threads()
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        self._ex.shutdown(wait=wait and not cancel_futures)
+        with self._lock:
+            live = list(self._live)
+        if live and (cancel_futures or not wait):
+            self.client.cancel(live)
+        elif live:
+            distributed = require("distributed")
+            distributed.wait(live)
 
 
 def worker_lost(exc: BaseException) -> str | None:

@@ -95,11 +95,19 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
     resubmission) never write to the same file.
     """
     out = Path(out_dir)
+    shard_path = out / "shards" / f"{shard_name(index)}.h5"
+    # Idempotent: a task run twice (a resubmission of a task the driver lost that finished
+    # after all, or Dask recomputing a result lost with its worker) returns the shard
+    # already published instead of writing it again.
+    done = _valid_record(out, index, ids, chash, verify=True)
+    if done is not None:
+        st = shard_path.stat()
+        log.info("shard %d is already built; returning its record", index)
+        return {**done, "_file_id": [st.st_dev, st.st_ino]}
     cache_dir = str(out / "cache" / "double_sided")
     cache = _worker_caches.get(cache_dir)
     if cache is None:
         cache = _worker_caches[cache_dir] = DoubleSidedCache(cache_dir, config.double_sided)
-    shard_path = out / "shards" / f"{shard_name(index)}.h5"
     staging = shard_path.with_name(
         f"{shard_path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     attrs = {"dataset": reader.dataset, "split": reader.split, "shard_index": index,
