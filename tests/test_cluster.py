@@ -41,7 +41,7 @@ OBMAN_CFG = BuildConfig(shard_size=2, double_sided=FAST)
 def cluster():
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                      dashboard_address=None, silence_logs=logging.ERROR) as c:
+                                      dashboard_address=":0", silence_logs=logging.ERROR) as c:
             yield c
 
 
@@ -171,7 +171,7 @@ def test_dask_driver_killed_and_rerun(cluster, toy_reference, tmp_path):
 
 
 def test_no_worker_does_not_hang(tmp_path):
-    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None,
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=":0",
                                   silence_logs=logging.ERROR) as empty:
         t = time.time()
         report = run_build(ToyReader(n=4), CFG, tmp_path / "out",
