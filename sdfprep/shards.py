@@ -18,8 +18,9 @@ In short, per shard file:
 * ``images`` (bytes) + ``images_offsets`` (n + 1) and ``meta_json`` + ``meta_json_offsets``:
   variable-size payloads as flat byte arrays with offsets (no vlen types).
 
-Files are written to ``<name>.tmp``, flushed, fsynced and renamed: a shard file that exists
-under its final name is complete.
+Files are written to a temporary name, flushed, fsynced and renamed: a shard file that exists
+under its final name is complete (builds stage each shard under a unique
+``<name>.tmp-<pid>-<random>``, so two workers never write the same file).
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 Output directory::
 
     OUT/build.json              what is being built: dataset, split, reader and build config + hash
-    OUT/shards/shard-00000.h5   samples (see docs/format.md), final once renamed from .tmp
+    OUT/shards/shard-00000.h5   samples (see docs/format.md), final once renamed from a
+                                unique temporary name (shard-00000.h5.tmp-<pid>-<random>)
     OUT/shards/shard-00000.json the shard's status record: every input id, status, row, sha256
     OUT/cache/double_sided/     per-model double-sided results (content-hashed JSON)
     OUT/manifest.json           every input sample with status, reason, shard, row; shard hashes
@@ -14,7 +15,7 @@ of them), so the assignment is deterministic and a rerun knows exactly which sha
 A task receives the (picklable) reader, the config and the ids; it writes the shard and its
 record and returns the record: no meshes cross process boundaries. A rerun verifies each
 finished shard (record present, same config hash and ids, file sha256 matches) and rebuilds only
-the others; stale ``.tmp`` files are removed.
+the others; stale ``*.tmp*`` files (of killed workers) are removed.
 """
 
 from __future__ import annotations
