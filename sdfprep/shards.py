@@ -75,7 +75,7 @@ SAMPLE_FIELDS = {
     "sign_method": ((2,), "S16"),
 }
 
-POINT_CHUNK_ROWS = 1024
+POINT_CHUNK_ROWS = 256
 
 
 def file_sha256(path: str | os.PathLike, block: int = 1 << 22) -> str:
