@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import ConfigError, DatasetError, SdfprepError
 from .base import HandObjectSample
-from .shapenet import load_shapenet_model, restricted_load
+from .shapenet import load_shapenet_model, read_bytes, restricted_load
 
 logger = logging.getLogger(__name__)
 
@@ -333,13 +333,7 @@ class ObManReader:
         image_rel = f"{self.split}/rgb/{sample_id}.jpg"
         if with_image:
             image_file = os.path.join(self.config.obman_root, image_rel)
-            try:
-                with open(image_file, "rb") as fh:
-                    image = fh.read()
-            except FileNotFoundError:
-                raise DatasetError(f"{what}: image not found: {image_file}") from None
-            except OSError as exc:
-                raise DatasetError(f"{what}: cannot read image {image_file} ({exc})") from exc
+            image = read_bytes(image_file, what, kind="image")
 
         extra = {
             "class_id": class_id,

@@ -58,6 +58,19 @@ def model_dir(shapenet_root: str, class_id: str, model_id: str) -> str:
     return os.path.join(shapenet_root, class_id, model_id, "models")
 
 
+# ------------------------------------------------------------------ file access
+def read_bytes(path: str, what: str, kind: str = "file") -> bytes:
+    """The bytes of ``path``; a missing or unreadable file is a DatasetError naming ``what``
+    (the sample) and the file."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read()
+    except FileNotFoundError:
+        raise DatasetError(f"{what}: {kind} not found: {path}") from None
+    except OSError as exc:
+        raise DatasetError(f"{what}: cannot read {kind} {path} ({exc})") from exc
+
+
 # ------------------------------------------------------------------ restricted unpickling
 def restricted_load(path: str, what: str = "pickle"):
     """Unpickle ``path`` allowing only numpy arrays/scalars and builtin containers.
@@ -74,13 +87,7 @@ def restricted_load(path: str, what: str = "pickle"):
         Missing file, truncated/corrupt pickle or a disallowed global; the message names
         ``what`` and the file.
     """
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except FileNotFoundError:
-        raise DatasetError(f"{what}: file not found: {path}") from None
-    except OSError as exc:
-        raise DatasetError(f"{what}: cannot read {path} ({exc})") from exc
+    data = read_bytes(path, what)
     try:
         return RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except pickle.UnpicklingError as exc:
@@ -117,13 +124,7 @@ def parse_obj(path: str, what: str = "object") -> tuple[np.ndarray, np.ndarray]:
     MeshError
         No triangles, an index of 0 or out of range, NaN/inf vertices, degenerate mesh.
     """
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except FileNotFoundError:
-        raise DatasetError(f"{what}: file not found: {path}") from None
-    except OSError as exc:
-        raise DatasetError(f"{what}: cannot read {path} ({exc})") from exc
+    raw = read_bytes(path, what)
     text = raw.decode("utf-8", errors="replace")
     verts: list[list[float]] = []
     faces: list[tuple[int, int, int]] = []
