@@ -165,3 +165,32 @@ def test_formats_and_errors(built, tmp_path):
         assert r["samples"] == 2
     r = export(out, tmp_path / "small", images=False, limit=1)
     assert r["samples"] == 1 and not (tmp_path / "small" / "rgb").exists()
+
+
+def test_gsdf_lmdb_matches_the_npz_export(built, tmp_path):
+    """The LMDB packing (pipeline.md 2.4) holds the npz files' rows: pos then neg, padded."""
+    lmdb = pytest.importorskip("lmdb", reason="gsdf-lmdb export needs the lmdb package")
+    out, to, _, _ = built
+    r = export(out, tmp_path / "lmdb", format="gsdf-lmdb", limit=2)
+    info = json.loads((tmp_path / "lmdb" / "sdf_hand.lmdb" / "meta_info.json").read_text())
+    assert info["dim"] == 6 and len(info["keys"]) == r["samples"] == 2
+    sid = info["keys"][0]
+    env = lmdb.open(str(tmp_path / "lmdb" / "sdf_hand.lmdb"), readonly=True, lock=False)
+    with env.begin() as txn:
+        v = np.frombuffer(txn.get(sid.encode()), np.float32).reshape(20000, 6)
+    env.close()
+    z = np.load(to / "sdf_hand" / f"{sid}.npz")
+    npos, nneg = info["pos_num"][0], info["neg_num"][0]
+    assert (npos, nneg) == (len(z["pos"]), len(z["neg"]))
+    # hand rows: [x, y, z, sdf_hand (own), sdf_obj (other), coarse label]
+    np.testing.assert_allclose(v[:npos, :4], z["pos"], atol=1e-6)
+    np.testing.assert_allclose(v[:npos, 4], z["pos_other"][:, 0], atol=1e-6)
+    np.testing.assert_array_equal(v[:npos, 5], z["lab_pos"][:, 0])
+    np.testing.assert_allclose(v[npos:npos + nneg, :4], z["neg"], atol=1e-6)
+    assert not v[npos + nneg:].any()
+    norm = np.load(to / "norm" / f"{sid}.npz")
+    env = lmdb.open(str(tmp_path / "lmdb" / "norm.lmdb"), readonly=True, lock=False)
+    with env.begin() as txn:
+        nv = np.frombuffer(txn.get(sid.encode()), np.float32)
+    env.close()
+    np.testing.assert_allclose(nv, np.concatenate([norm["offset"], norm["scale"]]), rtol=1e-6)
