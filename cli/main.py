@@ -159,6 +159,9 @@ def build_options(fn):
                      help="Replace an output built with a different configuration."),
         click.option("--no-verify", is_flag=True,
                      help="Reuse finished shards without re-hashing them."),
+        click.option("--retry-failed", is_flag=True,
+                     help="Rebuild finished shards that recorded failed samples (after fixing "
+                          "their inputs)."),
         click.option("--scheduler", default=None, metavar="ADDRESS",
                      help="Run the shard tasks on this Dask scheduler (tcp://host:8786) "
                           "instead of local processes; needs sdfprep[cluster]. See "
@@ -195,6 +198,7 @@ def _run(reader, config, kw: dict, reader_options: dict):
         report = run_build(reader, config, kw["out_dir"], workers=kw["workers"],
                            limit=kw["limit"], overwrite=kw["overwrite"],
                            verify=not kw["no_verify"], progress=progress,
+                           retry_failed=kw["retry_failed"],
                            reader_options=reader_options, scheduler=kw["scheduler"],
                            scheduler_file=kw["scheduler_file"])
     finally:

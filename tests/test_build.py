@@ -144,6 +144,18 @@ def test_resume_rebuilds_only_broken_shards(built, tmp_path):
     assert check_output(copy)["ok"]
 
 
+def test_retry_failed_rebuilds_shards_with_failures(built, tmp_path):
+    out, reader, cfg, _ = built
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    fixed = ToyReader(n=9)  # the corrupt and NaN inputs were repaired
+    again = run_build(fixed, cfg, copy)
+    assert again.failed == 2 and again.shards_built == 0  # finished shards are kept as they are
+    retried = run_build(fixed, cfg, copy, retry_failed=True)
+    assert retried.failed == 0 and retried.shards_built == 2 and retried.shards_reused == 1
+    assert check_output(copy)["ok"]
+
+
 def test_changed_config_refuses_to_mix(built, tmp_path):
     out, reader, cfg, _ = built
     copy = tmp_path / "copy"

@@ -200,7 +200,8 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
               executor: cf.Executor | None = None, reader_options: dict | None = None,
               retries: int = 2, scheduler: str | None = None,
               scheduler_file: str | None = None,
-              worker_timeout: float = DEFAULT_WORKER_TIMEOUT) -> BuildReport:
+              worker_timeout: float = DEFAULT_WORKER_TIMEOUT,
+              retry_failed: bool = False) -> BuildReport:
     """Build (or resume) a sharded output directory from a reader.
 
     Parameters
@@ -225,6 +226,9 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         ``restart()`` cannot recover from ``BrokenProcessPool``).
     reader_options : dict, optional
         Reader settings that change the output (hashed with the build config; paths are not).
+    retry_failed : bool
+        Rebuild finished shards that recorded failed samples (after the inputs were fixed);
+        by default a finished shard is kept as it is, failures included.
     retries : int
         How many times a shard whose worker was lost (killed, preempted, out of memory) is
         resubmitted before all its samples are recorded as failed with the reason. Errors a
@@ -281,6 +285,11 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     todo = []
     for k, chunk in enumerate(chunks):
         rec = _valid_record(out, k, chunk, chash, verify)
+        if rec is not None and retry_failed and any(
+                smp["status"] == "failed" for smp in rec["samples"]):
+            # forget the record (the shard file is replaced when the rebuild is published)
+            (out / "shards" / f"{shard_name(k)}.json").unlink(missing_ok=True)
+            rec = None
         if rec is not None:
             records[k] = rec
         else:
