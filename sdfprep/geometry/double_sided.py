@@ -48,12 +48,12 @@ from ..tolerances import (
     DOUBLE_SIDED_VIEWS,
     NORMALISATION_BUFFER,
 )
-from .mesh import as_mesh_arrays, face_cross, mesh_hash
+from .mesh import as_mesh_arrays, face_cross, mesh_hash, mesh_topology
 
 log = logging.getLogger(__name__)
 
 #: Bump when the algorithm changes in a way that changes results (invalidates caches).
-DOUBLE_SIDED_ALGORITHM_VERSION = 1
+DOUBLE_SIDED_ALGORITHM_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -139,10 +139,10 @@ def _image_basis(forward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _EmbreeCaster:
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices, faces, robust: bool = True):
         rtcore_scene = require("embreex.rtcore_scene")
         mesh_construction = require("embreex.mesh_construction")
-        self.scene = rtcore_scene.EmbreeScene()
+        self.scene = rtcore_scene.EmbreeScene(robust=robust)
         mesh_construction.TriangleMesh(
             scene=self.scene,
             vertices=np.ascontiguousarray(vertices, np.float32),
@@ -165,13 +165,13 @@ class _Open3dCaster:
         return self.scene.first_hits(origins, directions, with_uv=True)
 
 
-def _make_caster(backend: str, vertices, faces):
+def _make_caster(backend: str, vertices, faces, robust: bool = True):
     if backend == "open3d":
         return _Open3dCaster(vertices, faces)
     if backend == "embree":
-        return _EmbreeCaster(vertices, faces)
+        return _EmbreeCaster(vertices, faces, robust)
     try:
-        return _EmbreeCaster(vertices, faces)
+        return _EmbreeCaster(vertices, faces, robust)
     except Exception as exc:  # embreex missing or unusable: open3d casts the same rays
         log.debug("embreex unavailable (%s); double-sided test uses open3d", exc)
         return _Open3dCaster(vertices, faces)
@@ -230,7 +230,13 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[i
     min_height = np.divide(norm, edge_len, out=np.zeros_like(norm), where=edge_len > 0)
     edge_eps = np.divide(DOUBLE_SIDED_EDGE_EPS, min_height, out=np.full_like(norm, np.inf),
                          where=min_height > 0)
-    caster = _make_caster(config.backend, vn, f)
+    # Embree's robust (watertight) traversal is ~30 % slower. A closed mesh shows back faces
+    # only where a fast ray slips through an edge, so for closed meshes rays are cast fast
+    # and every ray that reports a back face is cast again robustly; anything else is cast
+    # robustly throughout.
+    closed = mesh_topology(v, f).is_closed
+    caster = _make_caster(config.backend, vn, f, robust=not closed)
+    checker = _make_caster(config.backend, vn, f, robust=True) if closed else None
     n_tri = len(f)
     res = config.resolution
     pix32 = ((np.arange(res, dtype=np.float64) + 0.5) / res * 2.0 - 1.0).astype(np.float32)
@@ -260,9 +266,14 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[i
         directions = np.empty_like(origins)
         directions[:] = direction
         hits, bu, bv = caster.first_hits(origins, directions)
+        cos = unit @ direction  # per triangle, constant within an orthographic view
+        if checker is not None:
+            back = np.flatnonzero((hits >= 0) & (cos[np.maximum(hits, 0)] > 0))
+            if len(back):
+                hits[back], bu[back], bv[back] = checker.first_hits(
+                    np.ascontiguousarray(origins[back]), np.ascontiguousarray(directions[back]))
         hit = hits >= 0
         hits, bu, bv = hits[hit], bu[hit], bv[hit]
-        cos = unit @ direction  # per triangle, constant within an orthographic view
         # A hit on (within float32 error of) an edge observes the edge, not a side: at a
         # silhouette the ray may report the back-facing neighbour. Such hits are not counted.
         on_edge = np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) < edge_eps[hits]
