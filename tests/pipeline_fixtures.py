@@ -85,3 +85,20 @@ class ToyReader:
             camera_intrinsics=np.array([[480.0, 0, 128], [0, 480, 128], [0, 0, 1]]),
             image=b"\xff\xd8fakejpeg" + sample_id.encode() if with_image else None,
             image_path=f"{self.split}/rgb/{sample_id}.jpg", extra={"object": name, "i": i})
+
+
+def kill_after_first_shard(script: str, target, timeout: float = 120.0) -> None:
+    """Run a build script in a subprocess and SIGKILL it once its first shard is recorded."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + timeout
+    first = Path(target) / "shards" / "shard-00000.json"
+    while time.time() < deadline and not first.exists() and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
-import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +17,7 @@ from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
 
-from .pipeline_fixtures import ToyReader
+from .pipeline_fixtures import ToyReader, kill_after_first_shard
 
 igl = pytest.importorskip("igl", reason="libigl is the exact reference: pip install -e '.[dev]'")
 
@@ -198,12 +195,7 @@ def test_killed_build_resumes_to_identical_output(built, tmp_path):
                   BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)),
                   {str(target)!r}, workers=1)
     """)
-    proc = subprocess.Popen([sys.executable, "-c", script])
-    deadline = time.time() + 120
-    while time.time() < deadline and not (target / "shards/shard-00000.json").exists():
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    kill_after_first_shard(script, target)
     assert not (target / "shards/shard-00002.json").exists(), "build finished before the kill"
     report = run_build(reader, cfg, target, workers=1)
     assert report.shards_reused >= 1

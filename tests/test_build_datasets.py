@@ -9,11 +9,7 @@ its definition, and that a killed build resumes to the uninterrupted output.
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
-import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +25,7 @@ from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output
 
 from .dexycb_fixtures import dexycb_small, small_reader  # noqa: F401  (fixture)
+from .pipeline_fixtures import kill_after_first_shard
 
 igl = pytest.importorskip("igl", reason="libigl is the exact reference: pip install -e '.[dev]'")
 
@@ -137,12 +134,7 @@ def test_obman_killed_build_resumes_identical(obman_build, tmp_path):
         run_build(reader, BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(
                   views=24, resolution=120)), {str(target)!r}, workers=1)
     """)
-    proc = subprocess.Popen([sys.executable, "-c", script])
-    deadline = time.time() + 120
-    while time.time() < deadline and not (target / "shards/shard-00000.json").exists():
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    kill_after_first_shard(script, target)
     assert not (target / "manifest.json").exists(), "build finished before the kill"
     resumed = run_build(reader, cfg, target, workers=1)
     assert resumed.shards_reused >= 1
