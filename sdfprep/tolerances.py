@@ -55,6 +55,9 @@ DOUBLE_SIDED_GRAZING_COS = 1e-3
 #: Hits closer than this to a triangle edge (normalised units) observe the edge, not a side,
 #: and are not counted (float32 rays grazing a silhouette edge may report the back face).
 DOUBLE_SIDED_EDGE_EPS = 2e-6
+#: After a view with more than this fraction of its hits on back faces (which the fast ray
+#: traversal re-casts robustly), the next view is cast robustly throughout.
+DOUBLE_SIDED_ROBUST_SWITCH = 0.25
 #: Reject when wrong observations / observations exceeds this (AlignSDF: 0.02).
 DOUBLE_SIDED_MAX_WRONG_OBS = 0.02
 #: Reject when bad triangles / triangles exceeds this (AlignSDF: 0.05; DeepSDF 0.03).

@@ -117,3 +117,22 @@ def test_bad_config():
         DoubleSidedConfig(views=0)
     with pytest.raises(ConfigError):
         DoubleSidedConfig(backend="opengl")
+
+
+@pytest.mark.parametrize(
+    "mesh",
+    [fx.mug, lambda: fx.capsule_union()[0], bowl, lambda: (fx.sphere(3)[0], fx.sphere(3)[1][1:])],
+    ids=["mug", "capsule union", "bowl", "sphere with a hole"],
+)
+def test_fast_traversal_matches_robust(mesh):
+    """Fast rays with robust re-casts of back-face hits ~= robust traversal throughout."""
+    from sdfprep.geometry.double_sided import _observe
+
+    v, f = mesh()
+    v, f = np.asarray(v, np.float64), np.asarray(f, np.int64)
+    config = DoubleSidedConfig(views=30, resolution=200)
+    obs, wrong, bad = _observe(v, f, config)
+    obs_r, wrong_r, bad_r = _observe(v, f, config, traversal="robust")
+    assert bad == bad_r
+    assert abs(obs - obs_r) <= 1e-5 * obs_r + 2
+    assert abs(wrong - wrong_r) <= 1e-5 * obs_r + 2

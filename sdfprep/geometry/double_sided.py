@@ -45,15 +45,16 @@ from ..tolerances import (
     DOUBLE_SIDED_MAX_BAD_TRI,
     DOUBLE_SIDED_MAX_WRONG_OBS,
     DOUBLE_SIDED_RESOLUTION,
+    DOUBLE_SIDED_ROBUST_SWITCH,
     DOUBLE_SIDED_VIEWS,
     NORMALISATION_BUFFER,
 )
-from .mesh import as_mesh_arrays, face_cross, mesh_hash, mesh_topology
+from .mesh import as_mesh_arrays, face_cross, mesh_hash
 
 log = logging.getLogger(__name__)
 
 #: Bump when the algorithm changes in a way that changes results (invalidates caches).
-DOUBLE_SIDED_ALGORITHM_VERSION = 2
+DOUBLE_SIDED_ALGORITHM_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -150,9 +151,13 @@ class _EmbreeCaster:
         )
 
     def first_hits(self, origins, directions):
-        """(triangle (N,) int64 with -1 for a miss, barycentric u, v (N,) float32)."""
-        out = self.scene.run(origins, directions, output=1)
-        return np.asarray(out["primID"], np.int64), out["u"], out["v"]
+        """(triangle (N,) int32 with -1 for a miss, barycentric u, v (N,) float32).
+
+        origins (N, 3) float32; directions (N, 3) or (1, 3) float32 (one for all rays).
+        """
+        out = self.scene.run(np.ascontiguousarray(origins, np.float32),
+                             np.ascontiguousarray(directions, np.float32), output=1)
+        return out["primID"], out["u"], out["v"]
 
 
 class _Open3dCaster:
@@ -162,7 +167,21 @@ class _Open3dCaster:
         self.scene = TriangleScene(vertices, faces)
 
     def first_hits(self, origins, directions):
+        directions = np.broadcast_to(directions, origins.shape)
         return self.scene.first_hits(origins, directions, with_uv=True)
+
+
+class _LazyCaster:
+    """A robust Embree caster whose scene is built on first use (most meshes never need it)."""
+
+    def __init__(self, vertices, faces):
+        self._args = (vertices, faces)
+        self._caster = None
+
+    def first_hits(self, origins, directions):
+        if self._caster is None:
+            self._caster = _EmbreeCaster(*self._args, robust=True)
+        return self._caster.first_hits(origins, directions)
 
 
 def _make_caster(backend: str, vertices, faces, robust: bool = True):
@@ -217,7 +236,13 @@ def _verdict(obs, wrong, bad, n_tri, config, digest) -> DoubleSidedResult:
     )
 
 
-def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[int, int, int]:
+def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
+             traversal: str = "adaptive") -> tuple[int, int, int]:
+    """(observations, wrong observations, bad triangles) of one mesh.
+
+    ``traversal="robust"`` casts every ray with Embree's robust traversal (the tests compare
+    it with the default "adaptive" scheme described below).
+    """
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
     radius = float(np.linalg.norm(v - centre, axis=1).max()) * NORMALISATION_BUFFER
     vn = (v - centre) / radius
@@ -230,21 +255,34 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[i
     min_height = np.divide(norm, edge_len, out=np.zeros_like(norm), where=edge_len > 0)
     edge_eps = np.divide(DOUBLE_SIDED_EDGE_EPS, min_height, out=np.full_like(norm, np.inf),
                          where=min_height > 0)
-    # Embree's robust (watertight) traversal is ~30 % slower. A closed mesh shows back faces
-    # only where a fast ray slips through an edge, so for closed meshes rays are cast fast
-    # and every ray that reports a back face is cast again robustly; anything else is cast
-    # robustly throughout.
-    closed = mesh_topology(v, f).is_closed
-    caster = _make_caster(config.backend, vn, f, robust=not closed)
-    checker = _make_caster(config.backend, vn, f, robust=True) if closed else None
+    # Per-triangle tables with one extra entry at index -1: the casters report a miss as
+    # triangle -1, so a single gather answers "hit and ..." for every ray at once.
+    eps_ext = np.append(edge_eps, np.inf).astype(np.float32)
+
+    # Embree's robust (watertight) traversal costs ~40 % more per ray than its fast one.
+    # Where the two differ, the ray passed within float error of an edge: either it reports
+    # the neighbour across the edge (such hits fall under the edge rule below), or it slips
+    # through the crack and reports a surface behind. Behind the wall of a closed part lies
+    # its inside, seen from the back, so every ray that reports a back face is cast again
+    # robustly. A slip that lands on a front face (a part inside another part, a sheet in
+    # front of a surface) goes undetected: against robust traversal throughout, at most 8
+    # of ~5.7 M observations differed on the test meshes and the bad triangles never did
+    # (tests/test_geometry_double_sided.py). A view whose rays legitimately see many back
+    # faces (an open mesh seen through its holes) would pay twice, so after a view with more
+    # than DOUBLE_SIDED_ROBUST_SWITCH of its hits on back faces the next view is cast
+    # robustly throughout. The open3d backend has one traversal and casts everything once.
+    fast = _make_caster(config.backend, vn, f, robust=traversal == "robust")
+    robust = _LazyCaster(vn, f) if isinstance(fast, _EmbreeCaster) and traversal != "robust" \
+        else None
     n_tri = len(f)
     res = config.resolution
-    pix32 = ((np.arange(res, dtype=np.float64) + 0.5) / res * 2.0 - 1.0).astype(np.float32)
+    pix = (np.arange(res, dtype=np.float64) + 0.5) / res * 2.0 - 1.0
 
     first_side = np.zeros(n_tri, np.int8)  # 0 unseen, +1 front (normal to camera), -1 back
     bad = np.zeros(n_tri, bool)
     total = 0
     wrong = 0
+    cast_robust = False
     for view in fibonacci_sphere(config.views):
         direction = -view  # rays travel from the camera towards the centre
         e1, e2 = _image_basis(direction)
@@ -254,31 +292,26 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig) -> tuple[i
         rows = _pixel_range(pv.min(), pv.max(), res)
         if cols is None or rows is None:
             continue
-        # origins = camera + x e1 + y e2, as one small float32 matrix product
-        gx, gy = np.meshgrid(pix32[cols[0]:cols[1]], pix32[rows[0]:rows[1]])
-        grid = np.empty((gx.size, 3), np.float32)
-        grid[:, 0] = gx.reshape(-1)
-        grid[:, 1] = gy.reshape(-1)
-        grid[:, 2] = 1.0
-        basis = np.stack([e1, e2, view * DOUBLE_SIDED_CAMERA_DISTANCE]).astype(np.float32)
-        origins = grid @ basis
-        # Contiguous copies: the native casters read raw buffers.
-        directions = np.empty_like(origins)
-        directions[:] = direction
-        hits, bu, bv = caster.first_hits(origins, directions)
+        # origin of pixel (row r, column c) = camera + x_c e1 + y_r e2, summed by broadcasting
+        camera = view * DOUBLE_SIDED_CAMERA_DISTANCE
+        row_part = (pix[rows[0]:rows[1], None] * e2 + camera).astype(np.float32)
+        col_part = (pix[cols[0]:cols[1], None] * e1).astype(np.float32)
+        origins = (row_part[:, None, :] + col_part[None, :, :]).reshape(-1, 3)
+        ray_dir = direction.astype(np.float32)[None, :]  # one direction for all rays
         cos = unit @ direction  # per triangle, constant within an orthographic view
-        if checker is not None:
-            back = np.flatnonzero((hits >= 0) & (cos[np.maximum(hits, 0)] > 0))
-            if len(back):
-                hits[back], bu[back], bv[back] = checker.first_hits(
-                    np.ascontiguousarray(origins[back]), np.ascontiguousarray(directions[back]))
-        hit = hits >= 0
-        hits, bu, bv = hits[hit], bu[hit], bv[hit]
-        # A hit on (within float32 error of) an edge observes the edge, not a side: at a
-        # silhouette the ray may report the back-facing neighbour. Such hits are not counted.
-        on_edge = np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) < edge_eps[hits]
-        hits = hits[(np.abs(cos[hits]) >= DOUBLE_SIDED_GRAZING_COS) & ~on_edge]
-        counts = np.bincount(hits, minlength=n_tri)
+        caster = robust if cast_robust and robust is not None else fast
+        hits, bu, bv = caster.first_hits(origins, ray_dir)
+        back = np.flatnonzero(np.append(cos > 0, False)[hits])
+        if caster is fast and robust is not None and len(back):
+            hits[back], bu[back], bv[back] = robust.first_hits(origins[back], ray_dir)
+        n_hit = int(np.count_nonzero(hits >= 0))
+        cast_robust = len(back) > DOUBLE_SIDED_ROBUST_SWITCH * max(n_hit, 1)
+        # Counted: hits that are not grazing and not on (within float32 error of) an edge.
+        # A hit on an edge observes the edge, not a side: at a silhouette the ray may report
+        # the back-facing neighbour.
+        counted = np.append(np.abs(cos) >= DOUBLE_SIDED_GRAZING_COS, False)[hits]
+        counted &= np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) >= eps_ext[hits]
+        counts = np.bincount(hits[counted], minlength=n_tri)
         seen = counts > 0
         side = np.where(cos < 0, 1, -1).astype(np.int8)  # front when the normal faces the camera
         new = seen & (first_side == 0)
