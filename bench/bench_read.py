@@ -4,15 +4,19 @@ What is timed, per sample (random sample order, so HDF5's chunk cache rarely hel
 
 * ``h5py baseline``: the same bytes the Dataset reads, with plain h5py slices: four windows
   of 500 rows of ``points`` (hand_pos, hand_neg, obj_pos, obj_neg) and two of
-  ``point_labels`` (hand blocks), offsets from an in-memory ``point_offsets``;
-* ``dataset points``: ``HandObjectSDFDataset(image=False)[i]`` in one process (draws,
-  far filter, labels, rotation, conversion to network units, targets);
+  ``point_labels`` (hand blocks), at a block start plus a random multiple of 500, block
+  rows from an in-memory ``block_rows``;
+* ``dataset points``: ``HandObjectSDFDataset(image=False)[(j, i)]`` in one process (draws,
+  far filter, labels, rotation, conversion to network units, targets); read ``j`` uses
+  epoch ``j``, so no two reads draw the same windows (as in training);
 * ``image``: JPEG decode + in-plane rotation + normalisation of one image, separately;
 * ``loader 2 workers``: ``DataLoader(num_workers=2, batch_size=32)`` over the points.
 
 Realistic shards: a small synthetic ObMan build (or ``--out`` an existing build) is tiled
-into a shard of ``--samples`` samples written with the source shard's own chunking and
-filters (``default``), and, for comparison, with ``--alt-chunk-rows`` rows per chunk.
+into a shard of ``--samples`` samples stored exactly as the build stores them (format 2).
+For comparison, the same points are also written in the previous layout (format 1: float
+scale-offset, 256-row chunks, blocks not chunk-aligned) and read with plain h5py windows at
+random offsets, alternating with the format-2 baseline in the same run.
 
 Run:  .venv/bin/python bench/bench_read.py [--out BUILD] [--samples 200] [--reads 1500]
 """
@@ -47,37 +51,28 @@ def synthetic_build(tmp: Path) -> Path:
     return tmp / "out"
 
 
-def _filters(ds, chunk_rows=None):
-    kw = {"chunks": ds.chunks if chunk_rows is None else (chunk_rows,) + ds.chunks[1:]}
-    if ds.compression:
-        kw["compression"] = ds.compression
-        if ds.compression_opts is not None:
-            kw["compression_opts"] = ds.compression_opts
-    if ds.shuffle:
-        kw["shuffle"] = True
-    if ds.scaleoffset is not None:
-        kw["scaleoffset"] = ds.scaleoffset
-    return kw
-
-
-def tile_shard(src_path: Path, dst_path: Path, n: int, chunk_rows=None) -> None:
-    """A shard of ``n`` samples: the source's samples repeated, same filters (or
-    ``chunk_rows`` rows per point chunk)."""
+def tile_shard(src_path: Path, dst_path: Path, n: int) -> None:
+    """A shard of ``n`` samples: the source's samples repeated, stored exactly as the
+    source stores them (format 2: chunk-aligned blocks, filters and chunks copied)."""
     with h5py.File(src_path, "r") as src, h5py.File(dst_path, "w") as dst:
         m = int(src.attrs["n_samples"])
+        chunk = int(src.attrs["point_chunk_rows"])
         rep = np.arange(n) % m
         dst.attrs.update(dict(src.attrs))
         dst.attrs["n_samples"] = n
-        off = src["point_offsets"][()]
-        sizes = off[:, 4] - off[:, 0]
+        ranges = src["block_rows"][()]
+        first = ranges[:, 0, 0]
+        end = -(-ranges[:, 3, 1] // chunk) * chunk  # every block is padded to whole chunks
+        sizes = end - first
         starts = np.concatenate([[0], np.cumsum(sizes[rep])])
-        new_off = off[rep] - off[rep, :1] + starts[:-1, None]
-        dst.create_dataset("point_offsets", data=new_off)
+        dst.create_dataset("block_rows", data=ranges[rep] - first[rep, None, None]
+                           + starts[:-1, None, None])
         for name in ("points", "point_labels", "hand_triangle"):
             d = src[name]
             data = d[()]
-            parts = [data[off[r, 0]:off[r, 4]] for r in rep]
-            dst.create_dataset(name, data=np.concatenate(parts), **_filters(d, chunk_rows))
+            parts = [data[first[r]:end[r]] for r in rep]
+            dst.create_dataset(name, data=np.concatenate(parts), **_filters(d))
+        dst.attrs["n_points"] = int(starts[-1])
         g = dst.create_group("samples")
         for name in src["samples"]:
             g.create_dataset(name, data=src["samples"][name][()][rep])
@@ -90,7 +85,61 @@ def tile_shard(src_path: Path, dst_path: Path, n: int, chunk_rows=None) -> None:
             dst.create_dataset(f"{name}_offsets", data=np.concatenate([[0], np.cumsum(lens)]))
 
 
+def format1_shard(tiled: Path, dst_path: Path) -> None:
+    """The same points in the previous layout (format 1), for the h5py comparison only:
+    float32 metres under the float scale-offset filter (1 um), 256-row chunks, blocks
+    back to back (not chunk-aligned), ``point_offsets`` (n, 5)."""
+    with h5py.File(tiled, "r") as src, h5py.File(dst_path, "w") as dst:
+        q = float(src.attrs["point_quantum"])
+        ranges = src["block_rows"][()]
+        P, L = src["points"][()], src["point_labels"][()]
+        pts, labs, offs, at = [], [], [], 0
+        for r in ranges:
+            offs.append([at] + [at + int(x) for x in np.cumsum(r[:, 1] - r[:, 0])])
+            for s, e in r:
+                pts.append(P[s:e].astype(np.float64) * q)
+                labs.append(L[s:e])
+            at = offs[-1][-1]
+        dst.create_dataset("point_offsets", data=np.asarray(offs, np.int64))
+        dst.create_dataset("points", data=np.concatenate(pts).astype(np.float32),
+                           chunks=(256, 5), scaleoffset=6)
+        dst.create_dataset("point_labels", data=np.concatenate(labs), chunks=(256, 3),
+                           compression="gzip", compression_opts=4, shuffle=True)
+
+
+def _filters(ds):
+    kw = {"chunks": ds.chunks}
+    if ds.compression:
+        kw["compression"] = ds.compression
+        if ds.compression_opts is not None:
+            kw["compression_opts"] = ds.compression_opts
+    if ds.shuffle:
+        kw["shuffle"] = True
+    if ds.scaleoffset is not None:
+        kw["scaleoffset"] = ds.scaleoffset
+    return kw
+
+
 def bench_h5py(path: Path, reads: int, k: int = 500, seed: int = 0) -> float:
+    """Format 2: per block one window of ``k`` rows at block start + a random multiple of
+    ``k`` (what the Dataset reads), points of all four blocks, labels of the hand blocks."""
+    rng = np.random.default_rng(seed)
+    with h5py.File(path, "r") as f:
+        ranges = f["block_rows"][()]
+        P, L = f["points"], f["point_labels"]
+        order = rng.integers(0, len(ranges), reads)
+        t = time.perf_counter()
+        for i in order:
+            for j, (s, e) in enumerate(ranges[i]):
+                a = int(s) + k * int(rng.integers(0, max((e - s) // k, 1)))
+                P[a:a + k]
+                if j < 2:
+                    L[a:a + k]
+        return reads / (time.perf_counter() - t)
+
+
+def bench_h5py_format1(path: Path, reads: int, k: int = 500, seed: int = 0) -> float:
+    """Format 1: per block one window of ``k`` rows at a random row offset."""
     rng = np.random.default_rng(seed)
     with h5py.File(path, "r") as f:
         off = f["point_offsets"][()]
@@ -100,10 +149,10 @@ def bench_h5py(path: Path, reads: int, k: int = 500, seed: int = 0) -> float:
         for i in order:
             o = off[i]
             for j in range(4):
-                s = int(rng.integers(o[j], max(o[j] + 1, o[j + 1] - k)))
-                P[s:s + k]
+                a = int(rng.integers(o[j], max(o[j] + 1, o[j + 1] - k)))
+                P[a:a + k]
                 if j < 2:
-                    L[s:s + k]
+                    L[a:a + k]
         return reads / (time.perf_counter() - t)
 
 
@@ -114,9 +163,12 @@ def bench_dataset(path: Path, reads: int, scale: float, seed: int = 0) -> float:
     rng = np.random.default_rng(seed)
     ds[0]
     order = rng.integers(0, len(ds), reads)
+    # Read j uses epoch j: every read draws new windows, as in training, where an epoch
+    # visits each sample once. (The same (epoch, index) draws the same windows, whose chunks
+    # a repeated read would find in the CPU caches: that measured reads ~2x too fast.)
     t = time.perf_counter()
-    for i in order:
-        ds[int(i)]
+    for j, i in enumerate(order):
+        ds[(j, int(i))]
     return reads / (time.perf_counter() - t)
 
 
@@ -141,8 +193,8 @@ def bench_loader(path: Path, reads: int, scale: float, workers: int = 2) -> floa
     from sdfprep.train import HandObjectSDFDataset
 
     ds = HandObjectSDFDataset([path], image=False, scale_factor=scale)
-    sampler = torch.utils.data.RandomSampler(ds, replacement=True, num_samples=reads,
-                                             generator=torch.Generator().manual_seed(0))
+    order = np.random.default_rng(1).integers(0, len(ds), reads)
+    sampler = [(j, int(i)) for j, i in enumerate(order)]  # (epoch, index): new windows each
     loader = torch.utils.data.DataLoader(ds, batch_size=32, sampler=sampler,
                                          num_workers=workers, prefetch_factor=4)
     it = iter(loader)
@@ -159,7 +211,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="an existing build output directory")
     ap.add_argument("--samples", type=int, default=200, help="samples in the tiled shard")
     ap.add_argument("--reads", type=int, default=1500)
-    ap.add_argument("--alt-chunk-rows", type=int, default=1024)
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
@@ -174,30 +225,37 @@ def main(argv=None) -> int:
         scale = json.loads((out / "scale_factors.json").read_text())["scale_factor"]
         with h5py.File(src, "r") as f:
             d = f["points"]
-            desc = (f"chunks {d.chunks[0]} rows, {d.compression or 'no'} compression "
-                    f"(level {d.compression_opts}), shuffle {d.shuffle}, scaleoffset "
-                    f"{d.scaleoffset}")
+            desc = (f"points {d.dtype}, chunks {d.chunks[0]} rows, {d.compression or 'no'} "
+                    f"compression, scaleoffset {d.scaleoffset}")
         print(f"source shard: {src} ({desc})")
-        print(f"tiled to {args.samples} samples; {args.reads} random reads; 1 thread/process; "
-              f"cpu count {os.cpu_count()}")
-        rows = []
-        for label, chunk in (("default", None), (f"{args.alt_chunk_rows}-row chunks",
-                                                 args.alt_chunk_rows)):
-            path = tmp / f"tiled-{chunk or 'default'}.h5"
-            tile_shard(src, path, args.samples, chunk)
-            mb = path.stat().st_size / 2 ** 20
-            base = bench_h5py(path, args.reads)
-            dsr = bench_dataset(path, args.reads, scale)
-            img = bench_image(path, min(args.reads, 500), scale)
-            ld = bench_loader(path, args.reads * 2, scale, workers=2)
-            rows.append((label, mb, base, dsr, img, ld))
-        print(f"\n{'layout':18s} {'MiB':>7s} {'h5py base':>10s} {'dataset':>9s} {'ratio':>6s} "
-              f"{'image':>7s} {'2 workers':>10s} {'per wkr':>8s}   (samples/s)")
-        for label, mb, base, dsr, img, ld in rows:
-            print(f"{label:18s} {mb:7.1f} {base:10.0f} {dsr:9.0f} {dsr / base:6.2f} "
-                  f"{img:7.0f} {ld:10.0f} {ld / 2:8.0f}")
-        print("\nratio = dataset / h5py baseline (same bytes); goal: >= 1500 samples/s per "
-              "worker for points")
+        print(f"tiled to {args.samples} samples; {args.reads} random reads, each drawing new "
+              f"windows; 1 thread/process; cpu count {os.cpu_count()}")
+        path = tmp / "tiled.h5"
+        tile_shard(src, path, args.samples)
+        old = tmp / "format1.h5"
+        format1_shard(path, old)
+        mb = path.stat().st_size / 2 ** 20
+        mb_old = old.stat().st_size / 2 ** 20
+        # Alternate the two h5py baselines so that drift hits both alike.
+        base_old = [bench_h5py_format1(old, args.reads, seed=r) for r in range(2)]
+        base = [bench_h5py(path, args.reads, seed=r) for r in range(2)]
+        base_old.append(bench_h5py_format1(old, args.reads, seed=2))
+        base.append(bench_h5py(path, args.reads, seed=2))
+        dsr = bench_dataset(path, args.reads, scale)
+        img = bench_image(path, min(args.reads, 500), scale)
+        ld = bench_loader(path, args.reads * 2, scale, workers=2)
+        b_old, b_new = float(np.median(base_old)), float(np.median(base))
+        print(f"\n{'layout':26s} {'file MiB':>11s} {'h5py base':>10s} {'dataset':>9s} "
+              f"{'ratio':>6s} {'image':>7s} {'2 workers':>10s} {'per wkr':>8s}   (samples/s)")
+        print(f"{'format 2 (this release)':26s} {mb:11.1f} {b_new:10.0f} {dsr:9.0f} "
+              f"{dsr / b_new:6.2f} {img:7.0f} {ld:10.0f} {ld / 2:8.0f}")
+        print(f"{'format 1 layout (h5py only)':26s} {'-':>11s} {b_old:10.0f}   "
+              f"(points and labels only: {mb_old:.1f} MiB)")
+        print(f"\nformat 2 / format 1 h5py reads: {b_new / b_old:.2f}x (median of 3 "
+              f"alternating runs each: {[round(x) for x in base]} vs "
+              f"{[round(x) for x in base_old]})")
+        print("ratio = dataset / format-2 h5py baseline (same bytes); goal: >= 1500 "
+              "samples/s per worker for the points")
     return 0
 
 

@@ -79,9 +79,7 @@ class _Sample:
     def __init__(self, reader: ShardReader, k: int, row: int, dataset: str,
                  object_vertices=None, sample_id: str = ""):
         m = reader.meta(k)
-        off = m["point_offsets"][row]
-        pts, lab, tri = reader.rows(k, int(off[0]), int(off[4]), labels=True, triangles=True)
-        self.bounds = (off[:5] - off[0]).astype(np.int64)
+        pts, lab, tri, self.bounds = reader.sample_blocks(k, row, labels=True, triangles=True)
         self.points = pts.astype(np.float64)
         labels4 = np.zeros((len(pts), 4), np.int32)
         labels4[:, 0] = lab[:, 0]

@@ -6,13 +6,17 @@ In short, per shard file:
 * root attributes: ``format="sdfprep-shard"``, ``format_version``, ``sdfprep_version``,
   ``dataset``, ``split``, ``shard_index``, ``config_json``, ``config_hash``, ``units``,
   ``frame``, ``sign_convention``, column names, ``n_samples``, ``content_sha256``;
-* ``points`` (P, 5) float32 (or float16): x, y, z (wrist frame, metres), sdf_hand, sdf_obj
-  (metres, negative inside), by default rounded to 1e-6 m (HDF5 scale-offset filter);
+* ``points`` (P, 5): x, y, z (wrist frame), sdf_hand, sdf_obj (negative inside), stored
+  value x ``point_quantum`` = metres. By default int32 micrometres (``point_quantum`` 1e-6,
+  HDF5's lossless integer scale-offset filter packs each chunk to its bit width); with
+  ``--precision float32|float16`` floats in metres (``point_quantum`` 1.0).
   ``hand_triangle`` (P,) int16: nearest hand triangle; ``point_labels`` (P, 3) uint8: coarse
-  part, fine part (of that triangle), noise level;
-* ``point_offsets`` (n, 5) int64: row where each sample's blocks hand_pos, hand_neg,
-  obj_pos, obj_neg start, and where the sample ends. Rows inside a block are pre-shuffled,
-  so any contiguous window of a block is a uniform random draw from it;
+  part, fine part (of that triangle), noise level. Use :func:`decode_points`;
+* ``block_rows`` (n, 4, 2) int64: rows ``[start, stop)`` of each sample's blocks hand_pos,
+  hand_neg, obj_pos, obj_neg. Every block starts on a chunk boundary (``POINT_CHUNK_ROWS``
+  rows; filler rows between blocks belong to no block), so a training draw of one chunk-sized
+  window reads one chunk. Rows inside a block are pre-shuffled: any contiguous window of a
+  block is a uniform random draw from it;
 * ``samples/<field>`` (n, ...): per-sample metadata (ids, joints, MANO, object pose, camera,
   normalisation, filters' measurements, timings);
 * ``images`` (bytes) + ``images_offsets`` (n + 1) and ``meta_json`` + ``meta_json_offsets``:
@@ -75,7 +79,15 @@ SAMPLE_FIELDS = {
     "sign_method": ((2,), "S16"),
 }
 
-POINT_CHUNK_ROWS = 256
+#: Shard format version (root attribute ``format_version``); readers accept only this one.
+SHARD_FORMAT_VERSION = 2
+#: Rows per HDF5 chunk of the point arrays, and the alignment of every block. Equal to the
+#: reference's 500-point draw, so a default training window is exactly one chunk: one chunk
+#: lookup and 2,500 decoded values per window instead of ~3 and ~3,700 for unaligned
+#: 256-row chunks (measured 2.7x faster sample reads, docs/performance.md).
+POINT_CHUNK_ROWS = 500
+#: Metres per stored unit of the default (1 um) point encoding.
+MICROMETRE = 1e-6
 
 
 def file_sha256(path: str | os.PathLike, block: int = 1 << 22) -> str:
@@ -99,8 +111,8 @@ class ShardWriter:
     attrs : dict
         Root attributes to add (dataset, split, shard_index, config_json, config_hash).
     precision : {"1um", "float32", "float16"}
-        Storage of points and SDFs: float32 rounded to 1 um (scale-offset filter, default),
-        lossless float32, or float16.
+        Storage of points and SDFs: int32 micrometres (lossless integer scale-offset filter;
+        the default), float32 metres (lossless), or float16 metres.
     compression : {"gzip", "lzf", "none"}, compression_level : int
     """
 
@@ -121,23 +133,29 @@ class ShardWriter:
             if compression == "gzip" else {"compression": "lzf", "shuffle": True})
         f = self.file
         f.attrs.update({
-            "format": SHARD_FORMAT, "format_version": 1, "sdfprep_version": __version__,
+            "format": SHARD_FORMAT, "format_version": SHARD_FORMAT_VERSION,
+            "sdfprep_version": __version__,
             "units": "metres", "frame": FRAME, "sign_convention": SIGN_CONVENTION,
             "point_columns": ",".join(POINT_COLUMNS), "label_columns": ",".join(LABEL_COLUMNS),
             "blocks": ",".join(BLOCKS), "point_precision": precision,
+            "point_quantum": MICROMETRE if precision == "1um" else 1.0,
+            "point_chunk_rows": POINT_CHUNK_ROWS,
         })
         f.attrs.update(attrs)
-        pdt = "f2" if precision == "float16" else "f4"
-        # At 1 um the scale-offset filter already packs each chunk to its minimal bit width;
-        # gzip on top saves nothing (measured) and halves read speed, so it is left out.
-        point_filters = {"scaleoffset": 6} if precision == "1um" else comp
+        self.quantum = MICROMETRE if precision == "1um" else 1.0
+        pdt = {"1um": "i4", "float16": "f2"}.get(precision, "f4")
+        # Micrometres as int32 under the integer scale-offset filter: each chunk packed to its
+        # minimal bit width, lossless, and ~20 % faster to decode than the float variant of
+        # the filter. gzip on top saves nothing (measured) and halves read speed.
+        point_filters = {"scaleoffset": 0} if precision == "1um" else comp
         f.create_dataset("points", (0, 5), pdt, maxshape=(None, 5),
                          chunks=(POINT_CHUNK_ROWS, 5), **point_filters)
         f.create_dataset("hand_triangle", (0,), "i2", maxshape=(None,),
                          chunks=(POINT_CHUNK_ROWS,), **comp)
         f.create_dataset("point_labels", (0, 3), "u1", maxshape=(None, 3),
                          chunks=(POINT_CHUNK_ROWS, 3), **comp)
-        f.create_dataset("point_offsets", (0, 5), "i8", maxshape=(None, 5), chunks=(256, 5))
+        f.create_dataset("block_rows", (0, 4, 2), "i8", maxshape=(None, 4, 2),
+                         chunks=(256, 4, 2))
         g = f.create_group("samples")
         for name, (shape, dt) in SAMPLE_FIELDS.items():
             g.create_dataset(name, (0,) + shape, dt, maxshape=(None,) + shape,
@@ -157,18 +175,35 @@ class ShardWriter:
     def add(self, outcome) -> int:
         """Append one kept :class:`~sdfprep.build.process.SampleOutcome`; returns its row."""
         a, m = outcome.arrays, outcome.meta
-        points = np.asarray(a["points"], self.file["points"].dtype)
+        points = encode_points(a["points"], self.file["points"].dtype, self.quantum)
         tri = np.asarray(a["hand_triangle"], np.int16)
         labels = np.asarray(a["point_labels"], np.uint8)
         sizes = np.asarray(m["block_sizes"], np.int64)
-        starts = self.rows + np.concatenate([[0], np.cumsum(sizes)])
-        self._append("points", points)
-        self._append("hand_triangle", tri)
-        self._append("point_labels", labels)
-        self._append("point_offsets", starts[None, :])
-        for arr in (points, tri, labels, starts):
+        if sizes.shape != (4,) or sizes.sum() != len(points):
+            raise ValueError(f"block sizes {sizes.tolist()} do not add up to {len(points)} rows")
+        # Every block starts on a chunk boundary: filler rows (zero points, triangle -1,
+        # labels 0) pad each block to a multiple of POINT_CHUNK_ROWS.
+        padded = -(-sizes // POINT_CHUNK_ROWS) * POINT_CHUNK_ROWS
+        starts = self.rows + np.concatenate([[0], np.cumsum(padded)[:-1]])
+        block_rows = np.stack([starts, starts + sizes], axis=1)
+        total = int(padded.sum())
+        dst = np.concatenate([[0], np.cumsum(padded)[:-1]])
+        src = np.concatenate([[0], np.cumsum(sizes)])
+        p_out = np.zeros((total, 5), points.dtype)
+        t_out = np.full(total, -1, np.int16)
+        l_out = np.zeros((total, 3), np.uint8)
+        for j in range(4):
+            d, a0, a1 = int(dst[j]), int(src[j]), int(src[j + 1])
+            p_out[d:d + a1 - a0] = points[a0:a1]
+            t_out[d:d + a1 - a0] = tri[a0:a1]
+            l_out[d:d + a1 - a0] = labels[a0:a1]
+        self._append("points", p_out)
+        self._append("hand_triangle", t_out)
+        self._append("point_labels", l_out)
+        self._append("block_rows", block_rows[None])
+        for arr in (points, tri, labels, block_rows):
             self._hash.update(np.ascontiguousarray(arr).tobytes())
-        self.rows += len(points)
+        self.rows += total
         values = dict(m)
         values["sample_id"] = outcome.sample_id
         values["seconds"] = outcome.seconds
@@ -255,11 +290,36 @@ def open_shard(path, mode: str = "r", locking: bool | None = None):
     if f.attrs.get("format") != SHARD_FORMAT:
         f.close()
         raise DatasetError(f"{path}: not an sdfprep shard")
-    if int(f.attrs.get("format_version", -1)) != 1:
+    if int(f.attrs.get("format_version", -1)) != SHARD_FORMAT_VERSION:
         v = f.attrs.get("format_version")
         f.close()
-        raise DatasetError(f"{path}: shard format version {v} is not supported (expected 1)")
+        raise DatasetError(f"{path}: shard format version {v} is not supported by sdfprep "
+                           f"{__version__} (expected {SHARD_FORMAT_VERSION}); rebuild it "
+                           "(same command with --overwrite)")
     return f
+
+
+def encode_points(points_m, dtype, quantum: float) -> np.ndarray:
+    """Points in metres (n, 5) as stored: int32 multiples of ``quantum`` or floats."""
+    p = np.asarray(points_m)
+    if not np.isfinite(p).all():
+        raise ValueError("non-finite point or SDF value: refusing to store it")
+    if np.dtype(dtype).kind == "i":
+        return np.rint(np.asarray(p, np.float64) / quantum).astype(dtype)
+    return p.astype(dtype)
+
+
+def decode_points(stored: np.ndarray, quantum: float) -> np.ndarray:
+    """Stored point rows (n, 5) -> float32 metres (x, y, z wrist frame; sdf_hand, sdf_obj).
+
+    Integer storage is scaled in float32 (within one float32 ulp of ``stored * quantum``);
+    float storage is returned as float32.
+    """
+    if stored.dtype.kind == "i":
+        out = stored.astype(np.float32)
+        out *= np.float32(quantum)
+        return out
+    return stored.astype(np.float32, copy=False)
 
 
 def read_sample_points(f, row: int) -> dict:
@@ -271,11 +331,12 @@ def read_sample_points(f, row: int) -> dict:
         block name -> dict(points (n, 5) float32 [x, y, z, sdf_hand, sdf_obj] in the wrist
         frame, metres; hand_triangle (n,) int16; labels (n, 3) uint8 [coarse, fine, noise]).
     """
-    off = f["point_offsets"][row]
+    ranges = f["block_rows"][row]
+    q = float(f.attrs["point_quantum"])
     out = {}
     for k, name in enumerate(BLOCKS):
-        s, e = int(off[k]), int(off[k + 1])
-        out[name] = {"points": f["points"][s:e].astype(np.float32),
+        s, e = int(ranges[k, 0]), int(ranges[k, 1])
+        out[name] = {"points": decode_points(f["points"][s:e], q),
                      "hand_triangle": f["hand_triangle"][s:e],
                      "labels": f["point_labels"][s:e]}
     return out

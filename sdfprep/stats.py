@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DatasetError
-from .shards import BLOCKS, file_sha256, open_shard
+from .shards import BLOCKS, file_sha256, open_shard, read_sample_points
 
 log = logging.getLogger(__name__)
 
@@ -75,17 +75,16 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     shard_files = {s["index"]: out / s["file"] for s in m["shards"]}
     for s in m["shards"]:
         with open_shard(out / s["file"]) as f:
-            off = f["point_offsets"][:]
-            if len(off):
-                block_totals += (off[:, 1:] - off[:, :-1]).sum(axis=0)
+            ranges = f["block_rows"][:]
+            if len(ranges):
+                block_totals += (ranges[:, :, 1] - ranges[:, :, 0]).sum(axis=0)
             for a, b in f["samples/sign_method"][:]:
                 key = f"hand {a.decode()}, object {b.decode()}"
                 sign_methods[key] = sign_methods.get(key, 0) + 1
     for s, rows in by_shard.items():
         with open_shard(shard_files[s]) as f:
             for r in rows:
-                a, b = f["point_offsets"][r][[0, 4]]
-                p = f["points"][int(a):int(b)].astype(np.float64)
+                p = np.vstack([b["points"] for b in read_sample_points(f, r).values()])
                 hist["sdf_hand"] += np.histogram(np.clip(p[:, 3], SDF_BINS[0], SDF_BINS[-1]),
                                                  SDF_BINS)[0]
                 hist["sdf_obj"] += np.histogram(np.clip(p[:, 4], SDF_BINS[0], SDF_BINS[-1]),
@@ -158,9 +157,12 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
             with open_shard(path) as f:
                 n = int(f.attrs["n_samples"])
                 stored = [x.decode() for x in f["samples/sample_id"][:]]
-                if f["point_offsets"].shape[0] != n or (
-                        n and int(f["point_offsets"][-1, -1]) != f["points"].shape[0]):
-                    problems.append(f"{s['file']}: point offsets inconsistent")
+                ranges = f["block_rows"][:]
+                if ranges.shape[0] != n or (n and (
+                        int(ranges[-1, -1, 1]) > f["points"].shape[0]
+                        or (ranges[:, :, 1] < ranges[:, :, 0]).any()
+                        or (ranges[:, :, 0] % int(f.attrs["point_chunk_rows"])).any())):
+                    problems.append(f"{s['file']}: block rows inconsistent")
         except (DatasetError, OSError, KeyError) as exc:
             problems.append(f"{s['file']}: {exc}")
             continue

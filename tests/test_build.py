@@ -91,6 +91,28 @@ def test_stored_sdf_against_exact_reference_in_wrist_frame(built):
     assert (blocks["obj_neg"]["points"][:, 4] <= 0).all()
 
 
+def test_blocks_start_on_chunk_boundaries_and_filler_is_outside(built):
+    """Format 2: every block starts on a chunk boundary; filler rows belong to no block."""
+    out, *_ = built
+    for p in sorted((out / "shards").glob("*.h5")):
+        with open_shard(p) as f:
+            chunk = int(f.attrs["point_chunk_rows"])
+            assert f["points"].chunks[0] == chunk and f["points"].dtype == np.int32
+            assert f.attrs["point_quantum"] == pytest.approx(1e-6)
+            ranges = f["block_rows"][:]
+            assert (ranges[:, :, 0] % chunk == 0).all()
+            flat = ranges.reshape(-1, 2)
+            assert (flat[1:, 0] >= flat[:-1, 1]).all()  # in order, never overlapping
+            assert ((flat[1:, 0] - flat[:-1, 1]) < chunk).all()  # filler < one chunk
+            covered = np.zeros(f["points"].shape[0], bool)
+            for s, e in flat:
+                covered[s:e] = True
+            tri = f["hand_triangle"][:]
+            assert (tri[~covered] == -1).all() and (tri[covered] >= 0).all()
+            assert (f["points"][:][~covered] == 0).all()
+            assert int(f.attrs["n_points"]) == len(covered)
+
+
 def test_scale_factor_matches_definition(built):
     out, reader, cfg, report = built
     radii = []

@@ -52,9 +52,10 @@ def _stored(build, ds, i):
     """Raw stored arrays of item i (independent h5py reads)."""
     k, row = int(ds.index.shard[i]), int(ds.index.row[i])
     f = h5py.File(ds.index.shard_paths[k], "r")
-    off = f["point_offsets"][row]
-    blocks = [(f["points"][off[j]:off[j + 1]].astype(np.float64),
-               f["point_labels"][off[j]:off[j + 1]]) for j in range(4)]
+    ranges = f["block_rows"][row]
+    q = float(f.attrs["point_quantum"])  # metres per stored unit (plain h5py, no sdfprep)
+    blocks = [(f["points"][s:e].astype(np.float64) * q, f["point_labels"][s:e])
+              for s, e in ranges]
     s = {n: f["samples"][n][row] for n in f["samples"]}
     img = f["images"][f["images_offsets"][row]:f["images_offsets"][row + 1]].tobytes()
     f.close()
@@ -104,8 +105,10 @@ def test_conversion_labels_and_windows(build):
             for half, j in ((slice(0, 500), b0), (slice(500, 1000), b0 + 1)):
                 pts, lab = blocks[j]
                 sel = idx[half]
-                # a contiguous window of the block, wrapping at most once
+                # a contiguous window of the block, wrapping at most once, starting at a
+                # multiple of the window size (the block is cut into windows from its start)
                 assert np.all(np.diff(sel) % len(pts) == 1)
+                assert sel[0] % 500 == 0
                 got = x[f"{mesh}_points"].numpy()[half].astype(np.float64)
                 want = pts[sel] * S / 2  # wrist-frame metres -> network units
                 np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)

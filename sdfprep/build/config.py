@@ -14,9 +14,10 @@ from dataclasses import asdict, dataclass, field
 from ..errors import ConfigError
 from ..geometry.double_sided import DoubleSidedConfig
 from ..geometry.sampling import SamplingConfig
+from ..shards import SHARD_FORMAT_VERSION
 
 #: On-disk format version of shards and manifest (bump on incompatible change).
-FORMAT_VERSION = 1
+FORMAT_VERSION = SHARD_FORMAT_VERSION
 
 COMPRESSIONS = ("gzip", "lzf", "none")
 PRECISIONS = ("1um", "float32", "float16")

@@ -21,6 +21,8 @@ intrinsics stored in the shards.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -86,38 +88,28 @@ def rotate_image(image, K: np.ndarray, R: np.ndarray, fill: int = 0):
     return np.asarray(out) if is_array else out
 
 
-def _quat_from_rotvec(v):
-    v = np.asarray(v, np.float64)
-    a = float(np.linalg.norm(v))
-    if a < 1e-12:
-        return np.array([1.0, *(0.5 * v)])
-    return np.concatenate([[np.cos(0.5 * a)], np.sin(0.5 * a) * v / a])
-
-
-def _quat_mul(p, q):
-    w1, x1, y1, z1 = p
-    w2, x2, y2, z2 = q
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _rotvec_from_quat(q):
-    q = q / np.linalg.norm(q)
-    if q[0] < 0:
-        q = -q
-    s = float(np.linalg.norm(q[1:]))
+def left_multiply_z(angle: float, rotvec) -> np.ndarray:
+    """Axis-angle (3,) float64 of ``rotation_z(angle) @ Rodrigues(rotvec)``, composed as
+    quaternions (the result has an angle in [0, pi]). Scalar math: it runs once per item."""
+    x, y, z = (float(c) for c in rotvec)
+    a = math.sqrt(x * x + y * y + z * z)
+    if a < 1e-12:  # q = (1, v/2): first order, exact in the limit
+        w, x, y, z = 1.0, 0.5 * x, 0.5 * y, 0.5 * z
+    else:
+        k = math.sin(0.5 * a) / a
+        w, x, y, z = math.cos(0.5 * a), k * x, k * y, k * z
+    cz, sz = math.cos(0.5 * angle), math.sin(0.5 * angle)
+    # (cz, 0, 0, sz) * (w, x, y, z)
+    w, x, y, z = cz * w - sz * z, cz * x - sz * y, cz * y + sz * x, cz * z + sz * w
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0:
+        n = -n
+    w, x, y, z = w / n, x / n, y / n, z / n
+    s = math.sqrt(x * x + y * y + z * z)
     if s < 1e-12:
-        return 2.0 * q[1:]
-    return 2.0 * np.arctan2(s, q[0]) * q[1:] / s
-
-
-def left_multiply_z(angle: float, rotvec: np.ndarray) -> np.ndarray:
-    """Axis-angle (3,) float64 of ``rotation_z(angle) @ Rodrigues(rotvec)`` (quaternions;
-    the result has an angle in [0, pi])."""
-    qz = np.array([np.cos(0.5 * angle), 0.0, 0.0, np.sin(0.5 * angle)])
-    return _rotvec_from_quat(_quat_mul(qz, _quat_from_rotvec(rotvec)))
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
+    f = 2.0 * math.atan2(s, w) / s
+    return np.array([f * x, f * y, f * z])
 
 
 def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -11,8 +11,10 @@ and the model's targets. The conventions, with the reference's defaults, are doc
     label = coarse part, -1 where |sdf_hand| > 0.05 r             (0.05 normalised units)
             and -1 for every object-block point
 
-Draws are contiguous windows of the pre-shuffled blocks (two slices at most per block, no
-fancy indexing), deterministic given ``(seed, epoch, index)``. Files open lazily per process;
+Draws are contiguous windows of the pre-shuffled blocks: each block is cut into windows of
+``n`` rows from its start and one is picked (two slices at most per block, no fancy
+indexing; a default window is exactly one HDF5 chunk), deterministic given
+``(seed, epoch, index)``. Files open lazily per process;
 the dataset pickles without handles, so it works with DataLoader workers under fork and spawn
 and with ``DistributedSampler``.
 """
@@ -149,11 +151,20 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         with each index)."""
         self.epoch = int(epoch)
 
-    def rng(self, index: int, epoch: int | None = None) -> np.random.Generator:
-        """The generator of item ``index`` in ``epoch`` (default: the current epoch)."""
+    def draws(self, index: int, epoch: int | None = None) -> tuple[float, np.ndarray]:
+        """The random numbers of item ``index`` in ``epoch`` (default: the current epoch).
+
+        Returns ``(u, words)``: ``u`` uniform in [-1, 1) (the augmentation angle is
+        ``u * rotation_deg``) and four uint64 words, one per block, whose remainder modulo the
+        block's number of windows picks its window (bias < windows / 2**64). They are a pure function of
+        ``(seed, epoch, index)`` (NumPy's SeedSequence hash), so any worker in any process
+        draws the same item, and costs ~10 us, against ~60 us for a seeded Generator.
+        """
         e = self.epoch if epoch is None else int(epoch)
-        return np.random.Generator(np.random.PCG64(
-            np.random.SeedSequence([self.seed, e, int(index), 0x5DF])))
+        words = np.random.SeedSequence([self.seed, e, int(index), 0x5DF]).generate_state(
+            5, np.uint64)
+        u = float(words[0] >> np.uint64(11)) * (2.0 / 2 ** 53) - 1.0
+        return u, words[1:]
 
     def close(self) -> None:
         """Close this process's open shard files (they reopen on the next read)."""
@@ -161,28 +172,34 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
 
     # ------------------------------------------------------------------ draws
     def _draw_block(self, k: int, start: int, stop: int, n: int, radius: float,
-                    rng: np.random.Generator, labels: bool, what: str):
-        """``n`` rows of block ``[start, stop)``: a random cyclic window, far-filtered.
+                    offset: int, labels: bool, what: str):
+        """``n`` rows of block ``[start, stop)``: a cyclic window from ``offset``, far-filtered.
 
-        Rows are taken in the block's (pre-shuffled) order from a random start, skipping
-        rows the far-point filter drops, until ``n`` are kept or the block is used up; if
-        fewer than ``n`` remain they are repeated cyclically.
+        Rows are taken in the block's (pre-shuffled) order from ``offset``, skipping rows the
+        far-point filter drops, until ``n`` are kept or the block is used up; if fewer than
+        ``n`` remain they are repeated cyclically.
+
+        Returns (points (n, 5) float32, labels (n, 3) uint8 or None, index (n,) int64 rows
+        relative to ``start``, or None unless ``return_indices``).
         """
         m = stop - start
         if m <= 0:
             raise DatasetError(f"{self.reader.paths[k]}: {what} block is empty")
-        offset = int(rng.integers(m))
         limit = None if self.far_filter is None else self.far_filter * radius
+        want = min(n, m)
+        p, lab = cyclic_window(self.reader, k, start, stop, offset, want, labels)
+        if want == n and self._all_kept(p, limit):
+            # The common case: the first window is entirely finite and inside the filter.
+            idx = (offset + np.arange(n, dtype=np.int64)) % m if self.return_indices else None
+            return p, lab, idx
         pts, labs, idxs = [], [], []
-        kept, used, want = 0, 0, min(n, m)
-        while kept < n and used < m:
-            take = min(want, m - used)
-            p, lab, idx = cyclic_window(self.reader, k, start, stop, (offset + used) % m,
-                                        take, labels)
-            used += take
+        kept, used = 0, 0
+        while True:
             ok = np.isfinite(p).all(axis=1)
             if limit is not None:
                 ok &= (np.abs(p[:, 3]) < limit) & (np.abs(p[:, 4]) < limit)
+            idx = (offset + used + np.arange(len(p), dtype=np.int64)) % m
+            used += len(p)
             if not ok.all():
                 p, idx = p[ok], idx[ok]
                 lab = lab[ok] if lab is not None else None
@@ -191,7 +208,11 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
             if lab is not None:
                 labs.append(lab)
             kept += len(p)
-            want = max(2 * (n - kept), 64)
+            if kept >= n or used >= m:
+                break
+            take = min(max(2 * (n - kept), 64), m - used)
+            p, lab = cyclic_window(self.reader, k, start, stop, (offset + used) % m, take,
+                                   labels)
         p = np.concatenate(pts)
         idx = np.concatenate(idxs)
         lab = np.concatenate(labs) if labels else None
@@ -205,13 +226,18 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
             rep = np.arange(n) % len(p)
             p, idx = p[rep], idx[rep]
             lab = lab[rep] if labels else None
-        return p, lab, idx
+        return p, lab, (idx if self.return_indices else None)
 
-    def _labels(self, lab, sdf_hand, radius):
-        out = lab[:, 0].astype(np.int64)
-        if self.label_clamp is not None:
-            out[np.abs(sdf_hand) > self.label_clamp * radius] = -1
-        return out
+    @staticmethod
+    def _all_kept(p: np.ndarray, limit: float | None) -> bool:
+        """Every row finite and (with a limit) ``|sdf_hand|, |sdf_obj| < limit``: three
+        reductions instead of a per-row mask (NaN/inf make the sum or the bounds fail)."""
+        if not np.isfinite(p.sum()):
+            return False
+        if limit is None:
+            return True
+        sdf = p[:, 3:]
+        return bool(sdf.max() < limit and sdf.min() > -limit)
 
     # ------------------------------------------------------------------ item
     def __getitem__(self, index):
@@ -241,57 +267,74 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         index = int(index)
         if not 0 <= index < len(self):
             raise IndexError(index)
-        rng = self.rng(index, epoch)
+        u, words = self.draws(index, epoch)
         k, row = int(self.index.shard[index]), int(self.index.row[index])
         meta = self.reader.meta(k)
-        off = meta["point_offsets"][row]
+        ranges = meta["block_rows"][row].tolist()
         radius = float(meta["norm_radius"][row])
-        u = float(rng.uniform(-1.0, 1.0))  # drawn always: the windows do not depend on augment
+        # u is drawn always: the windows do not depend on augment
         angle = u * math.radians(self.rotation_deg) if self.augment else 0.0
         R = rotation_z(angle)
         S2 = self.scale_factor / 2.0
+        # wrist-frame metres -> network units, in float32: x_net = x @ (R^T S/2)
+        to_net = (R.T * S2).astype(np.float32)
         obj_lab = self.object_labels == "nearest"
+        clamp = None if self.label_clamp is None else self.label_clamp * radius
 
         out = {}
         for mesh, b0, want_lab in (("hand", 0, True), ("obj", 2, obj_lab)):
-            parts = []
+            total = self.n_pos + self.n_neg
+            net = np.empty((total, 5), np.float32)
+            lab = np.full(total, -1, np.int64)
+            index_parts = []
+            at = 0
             for j, n in ((b0, self.n_pos), (b0 + 1, self.n_neg)):
-                parts.append(self._draw_block(k, int(off[j]), int(off[j + 1]), n, radius, rng,
-                                              want_lab, f"{mesh}_{'pos' if j == b0 else 'neg'}"))
-            p = np.concatenate([q[0] for q in parts]).astype(np.float64)
-            net = np.empty(p.shape, np.float32)
-            net[:, :3] = (p[:, :3] @ R.T) * S2
-            net[:, 3:] = p[:, 3:] * S2
+                start, stop = ranges[j]
+                # The block is cut into consecutive windows of n rows from its start (the
+                # last wraps around to the start) and one is picked. Blocks start on chunk
+                # boundaries and the chunks hold 500 rows, so a default window is one chunk.
+                windows = max(-(-(stop - start) // n), 1)
+                offset = int(words[j] % np.uint64(windows)) * n
+                p, blk_lab, idx = self._draw_block(
+                    k, start, stop, n, radius, offset, want_lab,
+                    f"{mesh}_{'pos' if j == b0 else 'neg'}")
+                np.matmul(p[:, :3], to_net, out=net[at:at + n, :3])
+                np.multiply(p[:, 3:], np.float32(S2), out=net[at:at + n, 3:])
+                if want_lab:
+                    # coarse part; -1 beyond the clamp (|sdf_hand| > label_clamp r)
+                    lab[at:at + n] = blk_lab[:, 0]
+                    if clamp is not None:
+                        lab[at:at + n][np.abs(p[:, 3]) > clamp] = -1
+                index_parts.append(idx)
+                at += n
             out[f"{mesh}_points"] = torch.from_numpy(net)
-            if want_lab:
-                lab = self._labels(np.concatenate([q[1] for q in parts]), p[:, 3], radius)
-            else:
-                lab = np.full(len(p), -1, np.int64)
             out[f"{mesh}_labels"] = torch.from_numpy(lab)
             if self.return_indices:
-                out[f"{mesh}_index"] = torch.from_numpy(np.concatenate([q[2] for q in parts]))
+                out[f"{mesh}_index"] = torch.from_numpy(np.concatenate(index_parts))
 
         K = meta["camera_intrinsics"][row].astype(np.float64)
         if self.image:
             out["image"] = self._image(k, row, K, R, angle)
-        jw = meta["joints_wrist"][row].astype(np.float64) @ R.T
-        jc = meta["joints_cam"][row].astype(np.float64) @ R.T
-        wrist = R @ meta["wrist_cam"][row].astype(np.float64)
-        pose = meta["mano_pose"][row].astype(np.float64).copy()
+        # Every rotated 3-vector target in one product: joints (wrist, camera), wrist,
+        # object translation.
+        vec = np.concatenate([meta["joints_wrist"][row], meta["joints_cam"][row],
+                              meta["wrist_cam"][row][None], meta["object_translation_wrist"][row][None]
+                              ]).astype(np.float64) @ R.T
+        jw, jc, wrist, t = vec[:21], vec[21:42], vec[42], vec[43]
+        pose = meta["mano_pose"][row].astype(np.float64)
         if angle:
+            pose = pose.copy()
             pose[:3] = left_multiply_z(angle, pose[:3])
-        t = R @ meta["object_translation_wrist"][row].astype(np.float64)
-        f32 = lambda a: torch.from_numpy(np.asarray(a, np.float32))  # noqa: E731
+        f32 = _f32_tensor
         out.update({
             "joints_wrist": f32(jw), "joints_net": f32(jw * S2), "joints_cam": f32(jc),
             "mano_pose": f32(pose), "mano_betas": f32(meta["mano_betas"][row]),
             "object_translation_wrist": f32(t), "object_translation_net": f32(t * S2),
             "object_rotation": f32(R @ meta["object_rotation"][row].astype(np.float64)),
             "camera_intrinsics": f32(K), "wrist_cam": f32(wrist), "rotation": f32(R),
-            "angle": torch.tensor(angle, dtype=torch.float32),
-            "norm_radius": torch.tensor(radius, dtype=torch.float32),
-            "scale_factor": torch.tensor(self.scale_factor, dtype=torch.float32),
-            "index": torch.tensor(index, dtype=torch.int64),
+            "angle": f32(angle), "norm_radius": f32(radius),
+            "scale_factor": f32(self.scale_factor),
+            "index": torch.from_numpy(np.asarray(index, np.int64)),
             "sample_id": self.index.sample_id[index],
         })
         return out
@@ -310,6 +353,12 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
             a = np.asarray(im)
         x = np.ascontiguousarray(a.transpose(2, 0, 1)) * self._img_scale + self._img_bias
         return torch.from_numpy(x)
+
+
+def _f32_tensor(a):
+    """A float32 tensor of ``a`` (a copy; ``torch.from_numpy`` is ~5x cheaper than
+    ``torch.tensor`` for the small targets)."""
+    return torch.from_numpy(np.array(a, np.float32))
 
 
 class EpochSampler(torch.utils.data.Sampler):

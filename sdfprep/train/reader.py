@@ -8,7 +8,7 @@ Used by :class:`sdfprep.train.HandObjectSDFDataset` and by :mod:`sdfprep.export`
 * :class:`ShardReader` opens shard files **lazily, once per process** (handles are keyed by
   ``os.getpid()`` and dropped by ``__getstate__``), so an instance can be pickled to
   DataLoader workers under ``fork`` and ``spawn``. On first open it loads each shard's small
-  per-sample arrays (``samples/*``, ``point_offsets``, payload offsets) into memory, so a
+  per-sample arrays (``samples/*``, ``block_rows``, payload offsets) into memory, so a
   sample read costs only its point slices.
 * :func:`cyclic_window` reads a contiguous window of a block starting at any offset, wrapping
   around the block end: at most two slices, never fancy indexing.
@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError
-from ..shards import BLOCKS, open_shard
+from ..shards import BLOCKS, decode_points, open_shard
 from ..stats import load_manifest
 
 log = logging.getLogger(__name__)
 
-#: Block names in ``point_offsets`` column order (hand_pos, hand_neg, obj_pos, obj_neg).
+#: Block names in ``block_rows`` order (hand_pos, hand_neg, obj_pos, obj_neg).
 BLOCK_NAMES = BLOCKS
 
 
@@ -181,14 +181,14 @@ class ShardReader:
 
     def meta(self, k: int) -> dict:
         """Shard ``k``'s per-sample arrays, in memory: ``samples/<name>`` -> (n, ...) array,
-        plus ``point_offsets`` (n, 5) int64, ``images_offsets`` / ``meta_json_offsets``
+        plus ``block_rows`` (n, 4, 2) int64, ``images_offsets`` / ``meta_json_offsets``
         (n + 1,) int64 and ``attrs`` (dict of root attributes)."""
         self._check_pid()
         m = self._meta.get(k)
         if m is None:
             f = self.file(k)
             m = {name: f["samples"][name][()] for name in f["samples"]}
-            for name in ("point_offsets", "images_offsets", "meta_json_offsets"):
+            for name in ("block_rows", "images_offsets", "meta_json_offsets"):
                 m[name] = f[name][()].astype(np.int64) if name in f else None
             m["attrs"] = dict(f.attrs)
             self._meta[k] = m
@@ -196,10 +196,10 @@ class ShardReader:
 
     def rows(self, k: int, start: int, stop: int, labels: bool = False,
              triangles: bool = False):
-        """Rows ``[start, stop)`` of shard ``k``: points (n, 5) float32 and optionally labels
-        (n, 3) uint8 and hand triangles (n,) int16 (one slice each)."""
+        """Rows ``[start, stop)`` of shard ``k``: points (n, 5) float32 metres (decoded) and
+        optionally labels (n, 3) uint8 and hand triangles (n,) int16 (one slice each)."""
         ds = self._datasets(k)
-        out = [ds[0][start:stop]]
+        out = [decode_points(ds[0][start:stop], ds[3])]
         if labels:
             out.append(ds[1][start:stop])
         if triangles:
@@ -207,14 +207,26 @@ class ShardReader:
         return out
 
     def _datasets(self, k: int):
-        """(points, point_labels, hand_triangle) h5py datasets of shard ``k``, looked up once
-        (a group lookup costs about as much as a small read)."""
+        """(points, point_labels, hand_triangle, point_quantum) of shard ``k``: h5py datasets
+        looked up once (a group lookup costs about as much as a small read)."""
         self._check_pid()
         ds = self._ds.get(k)
         if ds is None:
             f = self.file(k)
-            ds = self._ds[k] = (f["points"], f["point_labels"], f["hand_triangle"])
+            ds = self._ds[k] = (f["points"], f["point_labels"], f["hand_triangle"],
+                                float(f.attrs["point_quantum"]))
         return ds
+
+    def sample_blocks(self, k: int, row: int, labels: bool = False, triangles: bool = False):
+        """The four blocks of sample ``row`` of shard ``k``, concatenated (filler rows
+        between blocks skipped): points (N, 5) float32 metres [, labels (N, 3) uint8]
+        [, hand triangles (N,) int16], and ``bounds`` (5,) int64, the row where each block
+        starts in the result and where it ends."""
+        ranges = self.meta(k)["block_rows"][row]
+        parts = [self.rows(k, int(s), int(e), labels, triangles) for s, e in ranges]
+        out = [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
+        bounds = np.concatenate([[0], np.cumsum(ranges[:, 1] - ranges[:, 0])]).astype(np.int64)
+        return (*out, bounds)
 
     def payload(self, k: int, name: str, row: int) -> bytes:
         """The ``images`` or ``meta_json`` bytes of sample ``row`` of shard ``k``."""
@@ -247,13 +259,13 @@ def cyclic_window(reader: ShardReader, k: int, start: int, stop: int, offset: in
                   labels: bool = False):
     """``n`` consecutive rows of the block ``[start, stop)`` of shard ``k`` beginning at
     ``start + offset`` and wrapping around the block end (at most two slices; ``n`` must not
-    exceed the block size).
+    exceed the block size). Row ``i`` of the result is block row ``(offset + i) % (stop -
+    start)``.
 
     Returns
     -------
     points : (n, 5) float32
     labels : (n, 3) uint8 or None
-    index : (n,) int64, row of each point relative to ``start``
     """
     m = stop - start
     if not 0 < n <= m:
@@ -264,5 +276,4 @@ def cyclic_window(reader: ShardReader, k: int, start: int, stop: int, offset: in
     if first < n:
         rest = reader.rows(k, start, start + n - first, labels)
         parts = [np.concatenate([p, q]) for p, q in zip(parts, rest)]
-    idx = (offset + np.arange(n, dtype=np.int64)) % m
-    return parts[0], (parts[1] if labels else None), idx
+    return parts[0], (parts[1] if labels else None)
