@@ -95,6 +95,8 @@ def trimesh_pipeline(hv, hf, ov, of, points):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="best of N for the fast methods")
+    ap.add_argument("--ds-repeat", type=int, default=2,
+                    help="best of N for the double-sided test (each run is ~1 s)")
     ap.add_argument("--quick", action="store_true", help="smaller trimesh subsets")
     ap.add_argument("--skip-double-sided", action="store_true")
     args = ap.parse_args(argv)
@@ -130,7 +132,7 @@ def main(argv=None):
         tm_t *= len(pts) / subset
         ds_t = float("nan")
         if not args.skip_double_sided:
-            ds_t, _ = cpu(lambda: sdfprep.double_sided_test(ov, of), 1)
+            ds_t, _ = cpu(lambda: sdfprep.double_sided_test(ov, of), args.ds_repeat)
         method = samples.sign_method["object"]
         rows.append((name, len(of), method, sdf_t, build_t, floor_t, tm_t, ds_t))
         print(f"{name:<18}{len(of):>7}{method:>17}{sdf_t:>11.3f}{build_t:>10.3f}{floor_t:>9.3f}"
@@ -140,7 +142,7 @@ def main(argv=None):
         agree = (np.sign(tm_o[far]) == np.sign(samples.sdf_obj[sel][far])).mean()
         if agree < 0.99:
             print(f"    note: trimesh sign agreement with sdfprep on this object: {agree:.4f}")
-    hand_ds, _ = cpu(lambda: sdfprep.double_sided_test(hv, hf), 1) if not args.skip_double_sided else (float("nan"), None)
+    hand_ds, _ = cpu(lambda: sdfprep.double_sided_test(hv, hf), args.ds_repeat) if not args.skip_double_sided else (float("nan"), None)
     print(f"\ndouble-sided test of the hand ({len(hf)} faces): {hand_ds:.2f} s")
     print("goals: sdfprep <= 0.4 s at ~10k faces, >= 10x faster than trimesh, <= 4x the floor; "
           "double-sided <= 1.5 s per new mesh")

@@ -52,8 +52,9 @@ DOUBLE_SIDED_RESOLUTION = 400
 DOUBLE_SIDED_CAMERA_DISTANCE = 1.1
 #: Hits with |cos(normal, ray)| below this are grazing and not counted (reference shader).
 DOUBLE_SIDED_GRAZING_COS = 1e-3
-#: Hits closer than this to a triangle edge (normalised units) observe the edge, not a side,
-#: and are not counted (float32 rays grazing a silhouette edge may report the back face).
+#: Back-face hits closer than this to a triangle edge (normalised units) observe the edge, not
+#: a side, and are not counted (float32 rays grazing a silhouette edge may report the back
+#: face of the edge's far neighbour).
 DOUBLE_SIDED_EDGE_EPS = 2e-6
 #: After a view with more than this fraction of its hits on back faces (which the fast ray
 #: traversal re-casts robustly), the next view is cast robustly throughout.

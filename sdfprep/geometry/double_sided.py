@@ -15,9 +15,10 @@ the same pixels as orthographic rays on the CPU:
 * per observation, in view order: the first observation of a triangle stores its side; a
   later observation from the other side marks it bad; every observation of a bad triangle,
   from then on, is a *wrong observation*;
-* a hit within 2e-6 (normalised units) of a triangle edge is not counted: at a silhouette a
-  float32 ray can report the back-facing neighbour of the edge it grazes, and one such
-  observation would condemn a large triangle (a closed box failed the test without this);
+* a back-face hit within 2e-6 (normalised units) of a triangle edge is not counted: at a
+  silhouette a float32 ray can report the back-facing neighbour of the edge it grazes, and
+  one such observation would condemn a large triangle (a closed box failed the test without
+  this). A front-face hit near an edge is counted: the ray does meet that side;
 * reject when wrong / all observations > 0.02 or bad / all triangles > 0.05 (AlignSDF).
 
 Differences from the reference, by design: normalisation per mesh rather than joint with the
@@ -54,7 +55,7 @@ from .mesh import as_mesh_arrays, face_cross, mesh_hash
 log = logging.getLogger(__name__)
 
 #: Bump when the algorithm changes in a way that changes results (invalidates caches).
-DOUBLE_SIDED_ALGORITHM_VERSION = 3
+DOUBLE_SIDED_ALGORITHM_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -150,13 +151,17 @@ class _EmbreeCaster:
             indices=np.ascontiguousarray(faces, np.int32),
         )
 
-    def first_hits(self, origins, directions):
-        """(triangle (N,) int32 with -1 for a miss, barycentric u, v (N,) float32).
+    def first_hits(self, origins, directions, with_uv: bool = True):
+        """(triangle (N,) int32 with -1 for a miss, barycentric u, v (N,) float32), or only
+        the triangles without ``with_uv`` (~10 % faster: embreex then writes one array).
 
         origins (N, 3) float32; directions (N, 3) or (1, 3) float32 (one for all rays).
         """
-        out = self.scene.run(np.ascontiguousarray(origins, np.float32),
-                             np.ascontiguousarray(directions, np.float32), output=1)
+        o = np.ascontiguousarray(origins, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        if not with_uv:
+            return self.scene.run(o, d)
+        out = self.scene.run(o, d, output=1)
         return out["primID"], out["u"], out["v"]
 
 
@@ -166,9 +171,9 @@ class _Open3dCaster:
 
         self.scene = TriangleScene(vertices, faces)
 
-    def first_hits(self, origins, directions):
-        directions = np.broadcast_to(directions, origins.shape)
-        return self.scene.first_hits(origins, directions, with_uv=True)
+    def first_hits(self, origins, directions, with_uv: bool = True):
+        return self.scene.first_hits(origins, np.broadcast_to(directions, origins.shape),
+                                     with_uv=with_uv)
 
 
 class _LazyCaster:
@@ -178,10 +183,10 @@ class _LazyCaster:
         self._args = (vertices, faces)
         self._caster = None
 
-    def first_hits(self, origins, directions):
+    def first_hits(self, origins, directions, with_uv: bool = True):
         if self._caster is None:
             self._caster = _EmbreeCaster(*self._args, robust=True)
-        return self._caster.first_hits(origins, directions)
+        return self._caster.first_hits(origins, directions, with_uv)
 
 
 def _make_caster(backend: str, vertices, faces, robust: bool = True):
@@ -299,18 +304,34 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
         origins = (row_part[:, None, :] + col_part[None, :, :]).reshape(-1, 3)
         ray_dir = direction.astype(np.float32)[None, :]  # one direction for all rays
         cos = unit @ direction  # per triangle, constant within an orthographic view
-        caster = robust if cast_robust and robust is not None else fast
-        hits, bu, bv = caster.first_hits(origins, ray_dir)
-        back = np.flatnonzero(np.append(cos > 0, False)[hits])
-        if caster is fast and robust is not None and len(back):
-            hits[back], bu[back], bv[back] = robust.first_hits(origins[back], ray_dir)
+        back_tri = np.append(cos > 0, False)  # index -1 (a miss) is not a back face
+        if robust is not None and not cast_robust:
+            # Fast rays report only the triangle; the rays that report a back face are cast
+            # again robustly, with barycentrics for the edge rule below.
+            hits = fast.first_hits(origins, ray_dir, with_uv=False)
+            back = np.flatnonzero(back_tri[hits])
+            n_back = len(back)
+            if n_back:
+                rh, ru, rv = robust.first_hits(origins[back], ray_dir)
+                hits[back] = rh
+                still = back_tri[rh]
+                back, bu, bv = back[still], ru[still], rv[still]
+            else:
+                bu = bv = np.zeros(0, np.float32)
+        else:
+            hits, u_all, v_all = (robust if cast_robust else fast).first_hits(origins, ray_dir)
+            back = np.flatnonzero(back_tri[hits])
+            n_back = len(back)
+            bu, bv = u_all[back], v_all[back]
         n_hit = int(np.count_nonzero(hits >= 0))
-        cast_robust = len(back) > DOUBLE_SIDED_ROBUST_SWITCH * max(n_hit, 1)
-        # Counted: hits that are not grazing and not on (within float32 error of) an edge.
-        # A hit on an edge observes the edge, not a side: at a silhouette the ray may report
-        # the back-facing neighbour.
+        cast_robust = robust is not None and n_back > DOUBLE_SIDED_ROBUST_SWITCH * max(n_hit, 1)
+        # Counted: hits that are not grazing, except back-face hits on (within float32 error
+        # of) an edge: at a silhouette a ray grazing the edge may report the back-facing
+        # neighbour, and one such observation would condemn a large triangle. (A front-face
+        # report near an edge is geometrically right: the ray does meet that side.)
         counted = np.append(np.abs(cos) >= DOUBLE_SIDED_GRAZING_COS, False)[hits]
-        counted &= np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) >= eps_ext[hits]
+        near_edge = np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) < eps_ext[hits[back]]
+        counted[back[near_edge]] = False
         counts = np.bincount(hits[counted], minlength=n_tri)
         seen = counts > 0
         side = np.where(cos < 0, 1, -1).astype(np.int8)  # front when the normal faces the camera
