@@ -77,7 +77,8 @@ class DoubleSidedConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.backend not in ("auto", "embree", "open3d"):
-            raise ConfigError(f"double-sided backend must be auto|embree|open3d, got {self.backend!r}")
+            raise ConfigError("double-sided backend must be auto|embree|open3d, got "
+                              f"{self.backend!r}")
 
     def cache_key(self) -> dict:
         """The parameters that change the observation counts (thresholds do not)."""

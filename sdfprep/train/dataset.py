@@ -155,10 +155,11 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         """The random numbers of item ``index`` in ``epoch`` (default: the current epoch).
 
         Returns ``(u, words)``: ``u`` uniform in [-1, 1) (the augmentation angle is
-        ``u * rotation_deg``) and four uint64 words, one per block, whose remainder modulo the
-        block's number of windows picks its window (bias < windows / 2**64). They are a pure function of
-        ``(seed, epoch, index)`` (NumPy's SeedSequence hash), so any worker in any process
-        draws the same item, and costs ~10 us, against ~60 us for a seeded Generator.
+        ``u * rotation_deg``) and four uint64 words, one per block, whose remainder modulo
+        the block's number of windows picks its window (bias < windows / 2**64). They are a
+        pure function of ``(seed, epoch, index)`` (NumPy's SeedSequence hash), so any worker
+        in any process draws the same item. One hash costs about half of what a seeded
+        Generator and its draws did (measured per item).
         """
         e = self.epoch if epoch is None else int(epoch)
         words = np.random.SeedSequence([self.seed, e, int(index), 0x5DF]).generate_state(
@@ -318,8 +319,9 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         # Every rotated 3-vector target in one product: joints (wrist, camera), wrist,
         # object translation.
         vec = np.concatenate([meta["joints_wrist"][row], meta["joints_cam"][row],
-                              meta["wrist_cam"][row][None], meta["object_translation_wrist"][row][None]
-                              ]).astype(np.float64) @ R.T
+                              meta["wrist_cam"][row][None],
+                              meta["object_translation_wrist"][row][None]]
+                             ).astype(np.float64) @ R.T
         jw, jc, wrist, t = vec[:21], vec[21:42], vec[42], vec[43]
         pose = meta["mano_pose"][row].astype(np.float64)
         if angle:
