@@ -12,7 +12,7 @@ import pytest
 
 from sdfprep.build.config import BuildConfig
 from sdfprep.build.runner import run_build
-from sdfprep.errors import ConfigError
+from sdfprep.errors import ConfigError, DatasetError
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
@@ -184,6 +184,23 @@ def test_changed_config_refuses_to_mix(built, tmp_path):
         run_build(reader, other, copy)
     report = run_build(reader, other, copy, overwrite=True)
     assert report.shards_reused == 0 and check_output(copy)["ok"]
+
+
+def test_older_format_version_is_named(built, tmp_path):
+    """An output directory of an older format says so, instead of 'another configuration'."""
+    out, reader, cfg, _ = built
+    copy = tmp_path / "old"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    build_json = copy / "build.json"
+    d = json.loads(build_json.read_text())
+    d["format_version"], d["config_hash"] = 1, "0" * 64
+    build_json.write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="format version 1, this sdfprep writes 2"):
+        run_build(reader, cfg, copy)
+    with open_shard(next((copy / "shards").glob("*.h5")), "r+") as f:
+        f.attrs["format_version"] = 1
+    with pytest.raises(DatasetError, match="format version 1 is not supported.*rebuild"):
+        open_shard(next((copy / "shards").glob("*.h5")))
 
 
 def test_two_workers_identical_to_one(built, tmp_path):

@@ -269,8 +269,11 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         old = json.loads(build_json.read_text())
         if old.get("config_hash") != chash:
             if not overwrite:
+                why = (f"format version {old.get('format_version')}, this sdfprep writes "
+                       f"{FORMAT_VERSION}" if old.get("format_version") != FORMAT_VERSION
+                       else "another configuration")
                 raise ConfigError(
-                    f"{out} holds a build with another configuration (hash "
+                    f"{out} holds a build with {why} (hash "
                     f"{old.get('config_hash', '?')[:12]} != {chash[:12]}); use a new output "
                     f"directory or --overwrite to replace it")
             log.warning("overwriting %s (configuration changed)", out)
