@@ -21,6 +21,18 @@ from sdfprep.build.runner import run_build
 from sdfprep.stats import check_output
 
 
+def _train_read(out):
+    """The kept samples read back through the training Dataset (shapes and finiteness)."""
+    from sdfprep.train import HandObjectSDFDataset
+
+    ds = HandObjectSDFDataset(out)
+    for i in range(min(len(ds), 4)):
+        item = ds[i]
+        assert item["hand_points"].shape == (1000, 5) and item["obj_points"].shape == (1000, 5)
+        assert item["image"].shape[0] == 3
+        assert bool(item["hand_points"].isfinite().all())
+
+
 def need(*names):
     missing = [n for n in names if not os.environ.get(n)]
     return pytest.mark.skipif(bool(missing), reason=f"set {', '.join(missing)} to run on the "
@@ -42,6 +54,8 @@ def test_real_obman_reads_and_builds(tmp_path):
     assert s.mano_fit_error < 0.005, "Procrustes of the MANO hand onto verts_3d"
     report = run_build(reader, BuildConfig(shard_size=4), tmp_path / "out", limit=8)
     assert report.failed == 0 and check_output(tmp_path / "out")["ok"]
+    if report.kept:
+        _train_read(tmp_path / "out")
 
 
 @need("SDFPREP_DEXYCB_ROOT", "SDFPREP_MANO_DIR")
@@ -54,5 +68,7 @@ def test_real_dexycb_s0_index_and_build(tmp_path):
     cfg = BuildConfig(shard_size=4, contact_threshold=0.005)
     report = run_build(reader, cfg, tmp_path / "out", limit=8)
     assert report.failed == 0 and check_output(tmp_path / "out")["ok"]
+    if report.kept:
+        _train_read(tmp_path / "out")
     sample = reader.load(reader.sample_ids()[0], with_image=False)
     assert np.isfinite(sample.hand_vertices).all()
