@@ -39,13 +39,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def synthetic_build(tmp: Path) -> Path:
     from sdfprep.build.config import BuildConfig
     from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManConfig, ObManReader
+    from sdfprep.datasets.obman import ObManReader
     from sdfprep.datasets.synthetic_obman import write_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
     syn = write_synthetic_obman(tmp / "data", n_samples=6)
-    reader = ObManReader(ObManConfig(str(syn.obman_root), str(syn.shapenet_root),
-                                     str(syn.mano_root), "train"))
+    reader = ObManReader(syn.config())
     run_build(reader, BuildConfig(shard_size=8, double_sided=DoubleSidedConfig(
         views=20, resolution=100)), tmp / "out", workers=1)
     return tmp / "out"
@@ -120,22 +119,32 @@ def _filters(ds):
     return kw
 
 
+def _time_windows(P, L, order, window_starts, k: int) -> float:
+    """Samples/s reading, for each sample in ``order``, ``k`` rows of ``points`` at each
+    start of ``window_starts(i)`` (one per block) and of ``point_labels`` for the two hand
+    blocks."""
+    t = time.perf_counter()
+    for i in order:
+        for j, a in enumerate(window_starts(i)):
+            P[a:a + k]
+            if j < 2:
+                L[a:a + k]
+    return len(order) / (time.perf_counter() - t)
+
+
 def bench_h5py(path: Path, reads: int, k: int = 500, seed: int = 0) -> float:
     """Format 2: per block one window of ``k`` rows at block start + a random multiple of
     ``k`` (what the Dataset reads), points of all four blocks, labels of the hand blocks."""
     rng = np.random.default_rng(seed)
     with h5py.File(path, "r") as f:
         ranges = f["block_rows"][()]
-        P, L = f["points"], f["point_labels"]
-        order = rng.integers(0, len(ranges), reads)
-        t = time.perf_counter()
-        for i in order:
-            for j, (s, e) in enumerate(ranges[i]):
-                a = int(s) + k * int(rng.integers(0, max((e - s) // k, 1)))
-                P[a:a + k]
-                if j < 2:
-                    L[a:a + k]
-        return reads / (time.perf_counter() - t)
+
+        def starts(i):
+            return [int(s) + k * int(rng.integers(0, max((e - s) // k, 1)))
+                    for s, e in ranges[i]]
+
+        return _time_windows(f["points"], f["point_labels"],
+                             rng.integers(0, len(ranges), reads), starts, k)
 
 
 def bench_h5py_format1(path: Path, reads: int, k: int = 500, seed: int = 0) -> float:
@@ -143,17 +152,13 @@ def bench_h5py_format1(path: Path, reads: int, k: int = 500, seed: int = 0) -> f
     rng = np.random.default_rng(seed)
     with h5py.File(path, "r") as f:
         off = f["point_offsets"][()]
-        P, L = f["points"], f["point_labels"]
-        order = rng.integers(0, len(off), reads)
-        t = time.perf_counter()
-        for i in order:
+
+        def starts(i):
             o = off[i]
-            for j in range(4):
-                a = int(rng.integers(o[j], max(o[j] + 1, o[j + 1] - k)))
-                P[a:a + k]
-                if j < 2:
-                    L[a:a + k]
-        return reads / (time.perf_counter() - t)
+            return [int(rng.integers(o[j], max(o[j] + 1, o[j + 1] - k))) for j in range(4)]
+
+        return _time_windows(f["points"], f["point_labels"],
+                             rng.integers(0, len(off), reads), starts, k)
 
 
 def bench_dataset(path: Path, reads: int, scale: float, seed: int = 0) -> float:

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def main(argv=None) -> int:
     from sdfprep.build.config import PRECISIONS, BuildConfig
     from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManConfig, ObManReader
+    from sdfprep.datasets.obman import ObManReader
     from sdfprep.datasets.synthetic_obman import write_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
@@ -31,8 +31,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
         syn = write_synthetic_obman(tmp / "data", n_samples=args.samples)
-        reader = ObManReader(ObManConfig(str(syn.obman_root), str(syn.shapenet_root),
-                                         str(syn.mano_root), "train"))
+        reader = ObManReader(syn.config())
         print(f"{'precision':10s} {'kept':>5s} {'MB per stored sample':>21s}")
         for precision in PRECISIONS:
             out = tmp / precision

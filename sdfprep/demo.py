@@ -20,7 +20,7 @@ from pathlib import Path
 
 from .build.config import BuildConfig
 from .build.runner import run_build
-from .datasets.obman import ObManConfig, ObManReader
+from .datasets.obman import ObManReader
 from .datasets.synthetic_obman import write_synthetic_obman
 from .stats import compute_stats
 
@@ -39,9 +39,7 @@ def run_demo(out_dir: str | os.PathLike, n_samples: int = 24, workers: int = 2, 
     out = Path(out_dir)
     data = out / "data"
     synthetic = write_synthetic_obman(data, n_samples=n_samples, split="train", seed=seed)
-    reader = ObManReader(ObManConfig(obman_root=str(synthetic.obman_root),
-                                     shapenet_root=str(synthetic.shapenet_root),
-                                     mano_root=str(synthetic.mano_root), split="train"))
+    reader = ObManReader(synthetic.config())
     config = config or BuildConfig(seed=seed, shard_size=8)
     report = run_build(reader, config, out / "build", workers=workers, progress=progress,
                        overwrite=True)

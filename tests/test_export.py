@@ -21,14 +21,13 @@ KEYS4 = ("pos", "neg", "lab_pos", "lab_neg", "lab_pos_other", "lab_neg_other")
 def built(tmp_path_factory):
     from sdfprep.build.config import BuildConfig
     from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManConfig, ObManReader
+    from sdfprep.datasets.obman import ObManReader
     from sdfprep.datasets.synthetic_obman import write_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
     tmp = tmp_path_factory.mktemp("export")
     syn = write_synthetic_obman(tmp / "data", n_samples=6)
-    reader = ObManReader(ObManConfig(str(syn.obman_root), str(syn.shapenet_root),
-                                     str(syn.mano_root), "train"))
+    reader = ObManReader(syn.config())
     run_build(reader, BuildConfig(shard_size=3, double_sided=DoubleSidedConfig(
         views=20, resolution=100)), tmp / "out", workers=1)
     to = tmp / "alignsdf" / "obman" / "train"
