@@ -84,7 +84,7 @@ SHARD_FORMAT_VERSION = 2
 #: Rows per HDF5 chunk of the point arrays, and the alignment of every block. Equal to the
 #: reference's 500-point draw, so a default training window is exactly one chunk: one chunk
 #: lookup and 2,500 decoded values per window instead of ~3 and ~3,700 for unaligned
-#: 256-row chunks (measured 2.7x faster sample reads, docs/performance.md).
+#: 256-row chunks (2.6-3.1x faster sample reads, bench/bench_read.py, docs/performance.md).
 POINT_CHUNK_ROWS = 500
 #: Metres per stored unit of the default (1 um) point encoding.
 MICROMETRE = 1e-6
@@ -145,7 +145,7 @@ class ShardWriter:
         self.quantum = MICROMETRE if precision == "1um" else 1.0
         pdt = {"1um": "i4", "float16": "f2"}.get(precision, "f4")
         # Micrometres as int32 under the integer scale-offset filter: each chunk packed to its
-        # minimal bit width, lossless, and ~20 % faster to decode than the float variant of
+        # minimal bit width, lossless, and ~20 % faster to read than the float variant of
         # the filter. gzip on top saves nothing (measured) and halves read speed.
         point_filters = {"scaleoffset": 0} if precision == "1um" else comp
         f.create_dataset("points", (0, 5), pdt, maxshape=(None, 5),

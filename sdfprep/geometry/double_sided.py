@@ -154,7 +154,7 @@ class _EmbreeCaster:
 
     def first_hits(self, origins, directions, with_uv: bool = True):
         """(triangle (N,) int32 with -1 for a miss, barycentric u, v (N,) float32), or only
-        the triangles without ``with_uv`` (~10 % faster: embreex then writes one array).
+        the triangles without ``with_uv`` (faster: embreex then writes one array).
 
         origins (N, 3) float32; directions (N, 3) or (1, 3) float32 (one for all rays).
         """
