@@ -1,12 +1,17 @@
 """A/B of the double-sided test: this checkout against another git revision, in one process.
 
 Run:  .venv/bin/python bench/bench_double_sided_ab.py --against REV [--repeat 3]
+      .venv/bin/python bench/bench_double_sided_ab.py --vs-robust
 
 The module ``sdfprep/geometry/double_sided.py`` of ``REV`` is loaded next to the current one
 (``git show``), and both test the benchmark's ~10k, ~30k and open ~10k mugs alternately, one
 thread, process CPU time. Prints each time and the median ratio new / old: on a noisy machine
 the ratio of alternating runs is the figure to trust. Also prints both observation counts,
 which differ only if the revisions define the counts differently.
+
+``--vs-robust`` instead compares, at the default resolution, the release's scheme (fast rays,
+robust re-casts of back-face hits) with Embree's robust traversal for every ray: counts and
+times of both on the same meshes.
 """
 
 from __future__ import annotations
@@ -52,15 +57,35 @@ def load_revision(rev: str):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--against", required=True, help="git revision to compare with")
+    ap.add_argument("--against", help="git revision to compare with")
+    ap.add_argument("--vs-robust", action="store_true",
+                    help="compare with robust traversal for every ray instead")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     from sdfprep.geometry import double_sided as new
 
-    old = load_revision(args.against)
     m10 = mug(256, 96, 48, [0.0, 0.0, 0.0])
     cases = {"~10k faces": m10, "~30k faces": mug(512, 192, 72, [0.0, 0.0, 0.0]),
              "~10k faces, open": open_variant(*m10)}
+    if args.vs_robust:
+        cases = {"~1k faces": mug(64, 24, 16, [0.0, 0.0, 0.0]), **cases,
+                 "~10k faces, one face removed": (m10[0], m10[1][1:])}
+        config = new.DoubleSidedConfig()
+        print("(observations, wrong observations, bad triangles); 1 thread, CPU seconds")
+        for name, (v, f) in cases.items():
+            v, f = np.asarray(v, np.float64), np.asarray(f, np.int64)
+            t = time.process_time()
+            a = new._observe(v, f, config)
+            ta = time.process_time() - t
+            t = time.process_time()
+            b = new._observe(v, f, config, traversal="robust")
+            tb = time.process_time() - t
+            print(f"{name:30s} release {a} {ta:.2f} s | robust {b} {tb:.2f} s | difference "
+                  f"{tuple(x - y for x, y in zip(a, b))}")
+        return 0
+    if not args.against:
+        ap.error("give --against REV or --vs-robust")
+    old = load_revision(args.against)
     print(f"new = this checkout, old = {args.against}; 1 thread, CPU seconds")
     for name, (v, f) in cases.items():
         times = {"old": [], "new": []}

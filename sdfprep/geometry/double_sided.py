@@ -271,9 +271,9 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
     # through the crack and reports a surface behind. Behind the wall of a closed part lies
     # its inside, seen from the back, so every ray that reports a back face is cast again
     # robustly. A slip that lands on a front face (a part inside another part, a sheet in
-    # front of a surface) goes undetected: against robust traversal throughout, at most 8
-    # of ~5.7 M observations differed on the test meshes and the bad triangles never did
-    # (tests/test_geometry_double_sided.py). A view whose rays legitimately see many back
+    # front of a surface) goes undetected: against robust traversal throughout, at most 2
+    # of ~5.7 M counts differ on the benchmark meshes and the bad triangles never do
+    # (bench/bench_double_sided_ab.py --vs-robust; tests/test_geometry_double_sided.py). A view whose rays legitimately see many back
     # faces (an open mesh seen through its holes) would pay twice, so after a view with more
     # than DOUBLE_SIDED_ROBUST_SWITCH of its hits on back faces the next view is cast
     # robustly throughout. The open3d backend has one traversal and casts everything once.
