@@ -186,6 +186,31 @@ def test_changed_config_refuses_to_mix(built, tmp_path):
     assert report.shards_reused == 0 and check_output(copy)["ok"]
 
 
+def test_sample_the_writer_refuses_fails_alone(tmp_path, monkeypatch):
+    """A kept sample with a NaN value is refused by the shard writer before anything is
+    written: that sample is recorded as failed, the rest of its shard is stored."""
+    import sdfprep.build.runner as runner
+
+    real = runner.process_sample
+
+    def poisoned(sample, *args, **kwargs):
+        out = real(sample, *args, **kwargs)
+        if sample.sample_id == "00000003" and out.status == "kept":
+            out.arrays["points"] = out.arrays["points"].copy()
+            out.arrays["points"][5, 3] = np.nan
+        return out
+
+    monkeypatch.setattr(runner, "process_sample", poisoned)
+    reader = ToyReader(n=4, objects=("mug", "can", "mug", "can"))
+    report = run_build(reader, BuildConfig(shard_size=4, double_sided=FAST), tmp_path / "o")
+    m = json.loads((tmp_path / "o" / "manifest.json").read_text())
+    status = dict(zip(m["samples"]["id"], m["samples"]["status"]))
+    reason = dict(zip(m["samples"]["id"], m["samples"]["reason"]))
+    assert status["00000003"] == "failed" and "non-finite" in reason["00000003"]
+    assert report.failed == 1 and report.kept == 3
+    assert check_output(tmp_path / "o")["ok"]
+
+
 def test_older_format_version_is_named(built, tmp_path):
     """An output directory of an older format says so, instead of 'another configuration'."""
     out, reader, cfg, _ = built

@@ -134,7 +134,13 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
                 log.debug("sample %s failed", sid, exc_info=True)
                 outcome = SampleOutcome(sid, "failed", f"{type(exc).__name__}: {exc}")
             outcome.seconds = outcome.seconds or (time.perf_counter() - t0)
-            row = writer.add(outcome) if outcome.status == "kept" else -1
+            row = -1
+            if outcome.status == "kept":
+                try:
+                    row = writer.add(outcome)
+                except ValueError as exc:  # refused before anything was written (NaN, sizes)
+                    outcome = SampleOutcome(sid, "failed", f"not stored: {exc}",
+                                            seconds=outcome.seconds)
             m = outcome.meta
             entries.append({
                 "id": sid, "status": outcome.status, "reason": outcome.reason, "row": row,
