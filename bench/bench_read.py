@@ -38,16 +38,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def synthetic_build(tmp: Path) -> Path:
     from sdfprep.build.config import BuildConfig
-    from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManReader
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+    from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
-    syn = write_synthetic_obman(tmp / "data", n_samples=6)
-    reader = ObManReader(syn.config())
-    run_build(reader, BuildConfig(shard_size=8, double_sided=DoubleSidedConfig(
-        views=20, resolution=100)), tmp / "out", workers=1)
-    return tmp / "out"
+    return build_synthetic_obman(tmp, 6, BuildConfig(
+        shard_size=8, double_sided=DoubleSidedConfig(views=20, resolution=100)))[1]
 
 
 def tile_shard(src_path: Path, dst_path: Path, n: int) -> None:

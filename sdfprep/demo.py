@@ -27,6 +27,27 @@ from .stats import compute_stats
 log = logging.getLogger(__name__)
 
 
+def build_synthetic_obman(root: str | os.PathLike, n_samples: int, config: BuildConfig,
+                          *, seed: int = 0, workers: int = 1, build_name: str = "out",
+                          progress=None, overwrite: bool = False):
+    """Write a synthetic ObMan tree under ``root/data`` and build it into ``root/<build_name>``.
+
+    The factory the demo, the benchmarks and the tests share: any size, any build config.
+
+    Returns
+    -------
+    (SyntheticObMan, Path, BuildReport)
+        The tree's paths and ground truth, the build's output directory, the build report.
+    """
+    root = Path(root)
+    synthetic = write_synthetic_obman(root / "data", n_samples=n_samples, split="train",
+                                      seed=seed)
+    out = root / build_name
+    report = run_build(ObManReader(synthetic.config()), config, out, workers=workers,
+                       progress=progress, overwrite=overwrite)
+    return synthetic, out, report
+
+
 def run_demo(out_dir: str | os.PathLike, n_samples: int = 24, workers: int = 2, seed: int = 0,
              progress=None, config: BuildConfig | None = None) -> dict:
     """Write a synthetic ObMan tree, build it, and return the build's statistics.
@@ -38,11 +59,9 @@ def run_demo(out_dir: str | os.PathLike, n_samples: int = 24, workers: int = 2, 
     """
     out = Path(out_dir)
     data = out / "data"
-    synthetic = write_synthetic_obman(data, n_samples=n_samples, split="train", seed=seed)
-    reader = ObManReader(synthetic.config())
-    config = config or BuildConfig(seed=seed, shard_size=8)
-    report = run_build(reader, config, out / "build", workers=workers, progress=progress,
-                       overwrite=True)
+    _, _, report = build_synthetic_obman(
+        out, n_samples, config or BuildConfig(seed=seed, shard_size=8), seed=seed,
+        workers=workers, build_name="build", progress=progress, overwrite=True)
     stats = compute_stats(out / "build", check=True)
     log.info("demo: data in %s, build in %s", data, out / "build")
     return {"data": str(data), "build": str(out / "build"), "report": report, "stats": stats}

@@ -20,19 +20,15 @@ KEYS4 = ("pos", "neg", "lab_pos", "lab_neg", "lab_pos_other", "lab_neg_other")
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     from sdfprep.build.config import BuildConfig
-    from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManReader
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+    from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
     tmp = tmp_path_factory.mktemp("export")
-    syn = write_synthetic_obman(tmp / "data", n_samples=6)
-    reader = ObManReader(syn.config())
-    run_build(reader, BuildConfig(shard_size=3, double_sided=DoubleSidedConfig(
-        views=20, resolution=100)), tmp / "out", workers=1)
+    syn, out, _ = build_synthetic_obman(tmp, 6, BuildConfig(
+        shard_size=3, double_sided=DoubleSidedConfig(views=20, resolution=100)))
     to = tmp / "alignsdf" / "obman" / "train"
-    result = export_alignsdf(tmp / "out", to)
-    return tmp / "out", to, result, syn
+    result = export_alignsdf(out, to)
+    return out, to, result, syn
 
 
 def _kept(out):

@@ -34,17 +34,12 @@ def _rodrigues(v):
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
     from sdfprep.build.config import BuildConfig
-    from sdfprep.build.runner import run_build
-    from sdfprep.datasets.obman import ObManReader
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+    from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
-    tmp = tmp_path_factory.mktemp("train")
-    syn = write_synthetic_obman(tmp / "data", n_samples=8)
-    reader = ObManReader(syn.config())
-    run_build(reader, BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(
-        views=20, resolution=100)), tmp / "out", workers=1)
-    return tmp / "out"
+    _, out, _ = build_synthetic_obman(tmp_path_factory.mktemp("train"), 8, BuildConfig(
+        shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)))
+    return out
 
 
 def _stored(build, ds, i):
