@@ -20,6 +20,7 @@ _HINTS = {
     "fcl": "pip install python-fcl",
     "point_cloud_utils": "pip install point-cloud-utils",
     "h5py": "pip install h5py",
+    "igl": "pip install libigl",
     "torch": "pip install torch==2.13.0 (the CPU build)",
 }
 

@@ -21,6 +21,7 @@ _THREAD_ENV = (
     "NUMEXPR_NUM_THREADS",
     "VECLIB_MAXIMUM_THREADS",
     "TBB_NUM_THREADS",
+    "IGL_NUM_THREADS",  # libigl's parallel_for (certified distances, exact winding numbers)
 )
 
 #: Threads a native query may use; 0 means "library default" (all cores).

@@ -27,6 +27,16 @@ FAST_WINDING_EXACT_MARGIN = 0.25
 #: Rays cast per point for the signed-crossing winding number on closed meshes; the
 #: median of the per-ray winding numbers is used, so one ray grazing an edge cannot flip it.
 WINDING_RAYS = 3
+#: Twin faces (:mod:`sdfprep.geometry.twins`): view directions and the square ray grid per view
+#: of the visibility pass that orients each patch of two-sided (doubled) triangles. Votes are
+#: counted per patch, so a coarse grid suffices; the double-sided test keeps its own 100 x 400^2.
+TWIN_VIEWS = 32
+TWIN_VIEW_RESOLUTION = 128
+#: A kept mesh must have an inside: a sample is rejected ("no_interior_<mesh>") when fewer than
+#: this fraction of the points drawn near a mesh's surface (both noise levels) are inside it.
+#: A solid object puts ~30-50 % of them inside, a 1 mm knife blade in a 20 cm frame ~5 %;
+#: a mesh whose winding number vanishes (a soup stored twice, an unclosable sheet) ~0 %.
+NO_INTERIOR_MIN_INSIDE_FRACTION = 0.01
 #: Points queried per batch: bounds memory of the signing engine (~ 200 B per point).
 POINT_BATCH = 65_536
 

@@ -15,6 +15,12 @@ from ..errors import ConfigError
 from ..geometry.double_sided import DoubleSidedConfig
 from ..geometry.sampling import SamplingConfig
 from ..shards import SHARD_FORMAT_VERSION
+from ..tolerances import NO_INTERIOR_MIN_INSIDE_FRACTION
+
+#: Version of the signing engine's results (bump when stored SDFs of the same inputs change):
+#: part of every build's config, so a rerun over an older build's shards refuses to mix them.
+#: 2: twin faces reduced to a single-sided mesh, certified float64 distances.
+ENGINE_VERSION = 2
 
 #: On-disk format version of shards and manifest (bump on incompatible change).
 FORMAT_VERSION = SHARD_FORMAT_VERSION
@@ -50,6 +56,12 @@ class BuildConfig:
         Which distance the contact filter uses: mesh-to-mesh (python-fcl) or vertex-to-vertex.
     reject_double_sided : bool
         Drop samples whose object (or hand) fails the double-sided test.
+    min_inside_fraction : float
+        Reject a sample ("no_interior_object" / "no_interior_hand") when fewer than this
+        fraction of the points drawn near a mesh's surface are inside it: no stored mesh
+        without an inside.
+    engine_version : int
+        :data:`ENGINE_VERSION` of the code that built it (not a choice; recorded and hashed).
     sampling, double_sided : configs of the engine.
     """
 
@@ -62,6 +74,8 @@ class BuildConfig:
     contact_threshold: float | None = None
     contact_rule: str = "mesh"
     reject_double_sided: bool = True
+    min_inside_fraction: float = NO_INTERIOR_MIN_INSIDE_FRACTION
+    engine_version: int = ENGINE_VERSION
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     double_sided: DoubleSidedConfig = field(default_factory=DoubleSidedConfig)
 
@@ -78,6 +92,8 @@ class BuildConfig:
             raise ConfigError(f"contact rule must be 'mesh' or 'vertex', got {self.contact_rule!r}")
         if self.contact_threshold is not None and self.contact_threshold < 0:
             raise ConfigError("contact threshold must be >= 0 metres")
+        if not 0.0 <= self.min_inside_fraction < 1.0:
+            raise ConfigError(f"min_inside_fraction must be in [0, 1), got {self.min_inside_fraction}")
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -59,6 +59,17 @@ def _ds_record(result: DoubleSidedResult | None) -> list[float]:
     return [result.wrong_obs_ratio, result.bad_tri_ratio, 1.0]
 
 
+def _twin_record(mesh: MeshSDF) -> list[int]:
+    t = mesh.twins
+    return [t.twin_sets, t.opposite_sets, t.reoriented_faces, t.dropped_faces, t.sheet_faces]
+
+
+def _inside_fraction(s, source: int, sdf: np.ndarray) -> float:
+    """Fraction of the points drawn near one mesh's surface (both noise levels) inside it."""
+    near = (s.source_mesh == source) & (s.noise_level != NOISE_UNIFORM)
+    return float((sdf[near] < 0).mean()) if near.any() else 0.0
+
+
 def process_sample(sample: HandObjectSample, config: BuildConfig,
                    ds_cache: DoubleSidedCache, threads: int | None = None) -> SampleOutcome:
     """Filter and sample one hand-object pair; see :class:`SampleOutcome`.
@@ -87,6 +98,7 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
         "double_sided_hand": _ds_record(hand_ds),
         "contact": [contact.mesh_distance, contact.vertex_distance, float(contact.intersecting),
                     contact.penetration_depth, contact.object_penetration_depth],
+        "twins_object": _twin_record(obj),
     }
     if config.contact_threshold is not None:
         d = contact.mesh_distance if config.contact_rule == "mesh" else contact.vertex_distance
@@ -109,6 +121,22 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
                    # float64 refinement is below the stored resolution unless lossless
                    refine=config.precision == "float32")
 
+    # A kept mesh always has an inside. A soup whose winding number vanishes (a model stored
+    # twice that twin reduction could not orient, a sheet that closes nothing) would otherwise
+    # be stored with an SDF that is positive everywhere.
+    inside = [_inside_fraction(s, SOURCE_HAND, s.sdf_hand),
+              _inside_fraction(s, SOURCE_OBJECT, s.sdf_obj)]
+    meta["inside_fraction"] = inside
+    for name, frac, mesh in (("hand", inside[0], hand), ("object", inside[1], obj)):
+        if frac < config.min_inside_fraction:
+            return SampleOutcome(
+                sample.sample_id, "rejected",
+                f"no_interior_{name}: {100 * frac:.2f} % of the points drawn near the {name} "
+                f"surface are inside it (< {100 * config.min_inside_fraction:.2f} %; sign "
+                f"method {mesh.method}, {mesh.twins.opposite_sets} two-sided twin sets, "
+                f"{mesh.twins.dropped_faces} faces dropped)", meta=meta,
+                seconds=time.perf_counter() - t0)
+
     # Four blocks (own mesh x own sign), each shuffled at build time so that training reads
     # one contiguous window per block. Positive = own-mesh SDF > 0 (reference: s > 0 -> pos).
     rng = np.random.Generator(np.random.PCG64(seed ^ 0x5D1F))
@@ -126,13 +154,13 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
     point_labels = np.column_stack([labels[:, 0], labels[:, 1], s.noise_level]
                                    ).astype(np.uint8)[order]
 
-    inside = (s.sdf_hand < 0) | (s.sdf_obj < 0)
+    inside_any = (s.sdf_hand < 0) | (s.sdf_obj < 0)
     radii = np.linalg.norm(s.points, axis=1)
     R, scale = _rotation_scale(sample.object_transform)
     centroid_cam = sample.object_vertices.mean(axis=0)
     meta.update({
         "block_sizes": sizes,
-        "inside_radius": float(radii[inside].max()) if inside.any() else 0.0,
+        "inside_radius": float(radii[inside_any].max()) if inside_any.any() else 0.0,
         "mesh_radius": float(max(np.linalg.norm(hand_v, axis=1).max(),
                                  np.linalg.norm(obj_v, axis=1).max())),
         "norm_centre": s.normalisation.centre,  # wrist frame

@@ -147,6 +147,7 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
                 "seconds": round(outcome.seconds, 4),
                 "inside_radius": m.get("inside_radius"), "mesh_radius": m.get("mesh_radius"),
                 "contact": m.get("contact"), "double_sided_object": m.get("double_sided_object"),
+                "twins_object": m.get("twins_object"), "inside_fraction": m.get("inside_fraction"),
             })
             if outcome.status == "failed":
                 log.warning("sample %s failed: %s", sid, outcome.reason)
@@ -537,7 +538,7 @@ def _count(records) -> dict:
 def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
                     identity: dict) -> BuildReport:
     cols = {k: [] for k in ("id", "status", "reason", "shard", "row", "inside_radius",
-                            "mesh_radius", "seconds")}
+                            "mesh_radius", "seconds", "twins_object", "inside_fraction")}
     rejected: dict[str, int] = {}
     failures = []
     shards = []
@@ -556,6 +557,8 @@ def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
             cols["inside_radius"].append(s.get("inside_radius"))
             cols["mesh_radius"].append(s.get("mesh_radius"))
             cols["seconds"].append(s.get("seconds"))
+            cols["twins_object"].append(s.get("twins_object"))
+            cols["inside_fraction"].append(s.get("inside_fraction"))
             if s["status"] == "rejected":
                 key = _reason_key(s["reason"])
                 rejected[key] = rejected.get(key, 0) + 1
@@ -586,7 +589,9 @@ def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
 #: Filters in the order a build applies them, with the label of what survives each.
 FILTER_ORDER = (("side", "hand side"), ("invalid_frame", "valid frame"),
                 ("no_contact", "contact"), ("double_sided_object", "object double-sided test"),
-                ("double_sided_hand", "hand double-sided test"))
+                ("double_sided_hand", "hand double-sided test"),
+                ("no_interior_object", "object has an inside"),
+                ("no_interior_hand", "hand has an inside"))
 
 
 def filter_chain(total: int, rejected: dict, failed: int) -> list:

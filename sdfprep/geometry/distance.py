@@ -1,10 +1,16 @@
-"""Exact point-to-triangle distances.
+"""Exact point-to-triangle distances, and the mesh BVH for ray queries.
 
-open3d's ``RaycastingScene`` (Embree's BVH, float32) finds each point's closest triangle; the
-distance to that triangle is then recomputed in float64 here, so the value returned is the
-exact Euclidean point-to-triangle distance up to float64 round-off, not a float32 one. The
-BVH works in a frame centred on the mesh, which keeps float32 coordinates small when a mesh
-sits far from the origin (a camera frame in metres).
+:class:`CertifiedDistance` is what signed distances use: libigl's AABB tree searched entirely in
+float64, so the triangle it returns is the nearest one (up to float64 ties) and the distance
+is the float64 point-triangle distance to it. A float32 search is not enough: open3d's float32
+closest-point routine misjudges sliver triangles (measured: errors of 1e-2 to 2 mesh units on
+triangles of quality 2 area / longest edge^2 below 1e-3, 2e-4 below 1e-2), so on CAD-like
+meshes it returned a triangle that was not the nearest for ~1 % of the points near the
+surface, and the stored distance was 4-20x too large there.
+
+:class:`TriangleScene` (open3d's ``RaycastingScene``, Embree, float32) is kept for what it does
+well: lists of ray intersections and first hits, used for signs. Both work in a frame centred
+on the mesh, which keeps coordinates small when a mesh sits far from the origin.
 """
 
 from __future__ import annotations
@@ -90,6 +96,54 @@ def closest_point_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarra
         dist = np.linalg.norm(corners - p[bad][:, None, :], axis=2)
         out[bad] = corners[np.arange(bad.sum()), dist.argmin(axis=1)]
     return out
+
+
+class CertifiedDistance:
+    """Nearest triangle and distance for many points, searched in float64 (libigl AABB tree).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+        Degenerate (zero-area) triangles are allowed: they are segments or points.
+
+    Notes
+    -----
+    The tree is built once (a few ms for 30k triangles); queries use libigl's threads
+    (``IGL_NUM_THREADS``, set by :func:`sdfprep.pin_threads`).
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        igl = require("igl")
+        self.origin = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        self._v = np.ascontiguousarray(vertices - self.origin, np.float64)
+        self._f = np.ascontiguousarray(faces, np.int64)
+        self._tree = igl.AABB()
+        self._tree.init(self._v, self._f)
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance of each point to the mesh.
+
+        Parameters
+        ----------
+        points : (N, 3) float64
+            Same frame and unit as the vertices.
+
+        Returns
+        -------
+        distance : (N,) float64
+            Euclidean distance to the nearest triangle, the vertices' unit.
+        triangle : (N,) int64
+            Index of that triangle (into ``faces``).
+        closest : (N, 3) float64
+            The closest point on it, in the caller's frame.
+        """
+        q = np.ascontiguousarray(np.asarray(points, np.float64) - self.origin)
+        if len(q) == 0:
+            return np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3))
+        sq, tri, closest = self._tree.squared_distance(self._v, self._f, q)
+        return (np.sqrt(np.maximum(sq, 0.0)), np.asarray(tri, np.int64).reshape(-1),
+                np.asarray(closest) + self.origin)
 
 
 class TriangleScene:

@@ -163,9 +163,16 @@ def weld_exact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.
     return uniq, f[keep]
 
 
-def mesh_topology(vertices: np.ndarray, faces: np.ndarray) -> MeshTopology:
-    """Compute the :class:`MeshTopology` of a mesh (vertices (V,3) float, faces (F,3) int)."""
-    v, f = weld_exact(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
+def mesh_topology(vertices: np.ndarray, faces: np.ndarray, welded: bool = False) -> MeshTopology:
+    """Compute the :class:`MeshTopology` of a mesh (vertices (V,3) float, faces (F,3) int).
+
+    ``welded=True`` says the mesh has no two vertices at the same position and no face with a
+    repeated vertex (e.g. :attr:`SingleSided.sign_faces`), which skips the merge.
+    """
+    if welded:
+        v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    else:
+        v, f = weld_exact(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
     n = len(v)
     # Directed half-edges a->b of every face, as one int64 key each.
     a = f.reshape(-1)

@@ -1,9 +1,13 @@
 """Signed distance from points to a triangle mesh, NEGATIVE INSIDE.
 
 Magnitude: the exact Euclidean distance to the nearest triangle of the mesh as given (the
-triangle soup; for overlapping parts internal faces count, as in every per-mesh SDF sampler).
+triangle soup; for overlapping parts internal faces count, as in every per-mesh SDF sampler),
+found by a float64 search (:class:`~sdfprep.geometry.distance.CertifiedDistance`).
 
-Sign, chosen per mesh from its topology (:func:`choose_sign_method`):
+Sign: from the *single-sided* mesh (:func:`sdfprep.geometry.twins.single_sided`): twin
+triangles (ShapeNet's two-sided faces) reduced to one copy each, turned towards what an
+outside viewer sees. The method is chosen per mesh from that mesh's topology
+(:func:`choose_sign_method`):
 
 ``"ray_winding"``
     The mesh is closed and consistently oriented (after merging bit-identical vertices), and
@@ -24,7 +28,7 @@ Sign, chosen per mesh from its topology (:func:`choose_sign_method`):
     Anything else (non-manifold edges, inconsistent orientation, coplanar parts): inside
     is defined as generalised winding number > 0.5, computed with a fast hierarchical
     approximation and recomputed exactly for every point where the approximation lies
-    within 0.25 of the threshold.
+    within 0.25 of the threshold (libigl's hierarchical exact winding number).
 ``"exact_winding"``
     On request only: exact winding numbers for every point, O(points x faces).
 """
@@ -38,8 +42,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..tolerances import POINT_BATCH, WINDING_INSIDE_THRESHOLD, WINDING_RAYS
-from .distance import TriangleScene
+from .distance import CertifiedDistance, TriangleScene
 from .mesh import MeshTopology, as_mesh_arrays, face_cross, mesh_topology
+from .twins import single_sided
 from .winding import (
     PatchedWinding,
     exact_winding_numbers,
@@ -91,7 +96,7 @@ class SignedDistanceResult:
 
 
 class MeshSDF:
-    """A mesh prepared for repeated signed-distance queries (BVH and topology built once).
+    """A mesh prepared for repeated signed-distance queries (BVHs and topology built once).
 
     Parameters
     ----------
@@ -99,15 +104,34 @@ class MeshSDF:
         Metres, any frame; query points must be in the same frame.
     faces : (F, 3) array_like of int
     method : {"auto", "ray_winding", "patched_winding", "fast_winding", "exact_winding"}
-        "auto" picks by topology (:func:`choose_sign_method`). Forcing "ray_winding" on a
-        mesh that is not closed raises :class:`~sdfprep.errors.ConfigError`.
+        "auto" picks by the topology of the single-sided mesh (:func:`choose_sign_method`).
+        Forcing "ray_winding" on a mesh that is not closed raises
+        :class:`~sdfprep.errors.ConfigError`.
     name : str
         For messages.
+
+    Attributes
+    ----------
+    single : SingleSided
+        The mesh reduced to one oriented triangle per position triple
+        (:func:`sdfprep.geometry.twins.single_sided`): what the sign is computed from.
+    twins : TwinReport
+        What the reduction found (twin sets, reoriented and dropped faces).
+    topology : MeshTopology
+        Of the single-sided mesh.
 
     Raises
     ------
     MeshError
         If the mesh is empty, has NaNs, bad indices or only zero-area triangles.
+
+    Notes
+    -----
+    Distances are to the mesh as given (one copy of each twin set: the same point set) and
+    certified (:class:`~sdfprep.geometry.distance.CertifiedDistance`); triangle indices are
+    the caller's. Signs come from the single-sided mesh: a ShapeNet model stored with every
+    triangle twice (winding number 0 everywhere as stored) is signed as the closed surface
+    it is.
     """
 
     def __init__(self, vertices, faces, method: str = "auto", name: str = "mesh"):
@@ -115,10 +139,14 @@ class MeshSDF:
             raise ConfigError(f"sign method must be one of {SIGN_METHODS}, got {method!r}")
         self.name = name
         self.vertices, self.faces = as_mesh_arrays(vertices, faces, name)
-        self.topology = mesh_topology(self.vertices, self.faces)
+        self.single = single_sided(self.vertices, self.faces)
+        self.twins = self.single.report
+        sv, sf = self.single.vertices, self.single.sign_faces
+        self.topology = mesh_topology(sv, sf, welded=True)
+        natural = choose_sign_method(self.topology) if len(sf) else "fast_winding"
         if method == "auto":
-            method = choose_sign_method(self.topology)
-        elif method == "ray_winding" and choose_sign_method(self.topology) != "ray_winding":
+            method = natural
+        elif method == "ray_winding" and natural != "ray_winding":
             raise ConfigError(
                 f"{name}: 'ray_winding' needs a closed, consistently oriented mesh "
                 f"({self.topology.boundary_edges} boundary, {self.topology.nonmanifold_edges} "
@@ -127,24 +155,35 @@ class MeshSDF:
             )
         self._patched = None
         if method == "patched_winding":
-            from .mesh import weld_exact
-
-            self._patched = PatchedWinding.build(*weld_exact(self.vertices, self.faces))
+            self._patched = PatchedWinding.build(sv, sf)
             if self._patched is None:
                 log.debug("%s: holes are not simple loops; using fast_winding", name)
                 method = "fast_winding"
         self.method = method
-        self.face_normals = face_cross(self.vertices, self.faces)
+        self._sign_vertices, self._sign_faces = sv, sf
+        self.face_normals = face_cross(sv, sf) if len(sf) else np.zeros((0, 3))
         # An inward-oriented closed mesh has winding -1 inside: flip the crossings.
         self._orientation = -1 if (self.topology.is_closed and self.topology.volume < 0) else 1
-        self.scene = TriangleScene(self.vertices, self.faces)
+        self._scene = None
+        self._distance = CertifiedDistance(sv, self.single.distance_faces)
         log.debug(
-            "%s: %d faces, closed=%s, components=%d, sign method %s",
-            name, len(self.faces), self.topology.is_closed, self.topology.components, method,
+            "%s: %d faces (%d twin sets, %d reoriented, %d dropped), closed=%s, "
+            "components=%d, sign method %s", name, len(self.faces), self.twins.twin_sets,
+            self.twins.reoriented_faces, self.twins.dropped_faces, self.topology.is_closed,
+            self.topology.components, method,
         )
+
+    @property
+    def scene(self) -> TriangleScene:
+        """Ray-query BVH of the single-sided mesh (built on first use)."""
+        if self._scene is None:
+            self._scene = TriangleScene(self._sign_vertices, self._sign_faces)
+        return self._scene
 
     def winding(self, points: np.ndarray, threads: int | None = None) -> tuple[np.ndarray, int]:
         """Winding numbers (N,) float64 of ``points`` by this mesh's method, and n_exact."""
+        if len(self._sign_faces) == 0:  # nothing left to enclose anything
+            return np.zeros(len(points)), 0
         if self.method == "ray_winding":
             w = ray_winding_numbers(
                 self.scene, self.face_normals * self._orientation, points, WINDING_RAYS, threads
@@ -153,16 +192,15 @@ class MeshSDF:
         if self.method == "patched_winding":
             return self._patched(points, WINDING_RAYS, threads)
         if self.method == "fast_winding":
-            return fast_winding_numbers(self.vertices, self.faces, points)
-        return exact_winding_numbers(self.vertices, self.faces, points), len(points)
+            return fast_winding_numbers(self._sign_vertices, self._sign_faces, points)
+        return exact_winding_numbers(self._sign_vertices, self._sign_faces, points), len(points)
 
     def query(self, points, threads: int | None = None, refine: bool = True
               ) -> SignedDistanceResult:
         """Signed distances of ``points`` (N, 3) to the mesh; batched to bound memory.
 
-        ``refine=False`` keeps the BVH's float32 closest point (distance error ~1e-7 of the
-        mesh size) instead of recomputing it in float64; see
-        :meth:`~sdfprep.geometry.distance.TriangleScene.distance`.
+        Distances are always the certified float64 ones; ``refine`` is accepted for
+        compatibility and has no effect (it used to choose float32 closest points).
         """
         p = np.ascontiguousarray(points, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
@@ -174,11 +212,11 @@ class MeshSDF:
         n_exact = 0
         for s in range(0, n, POINT_BATCH):
             q = p[s : s + POINT_BATCH]
-            d, t, _ = self.scene.distance(q, threads, refine)
+            d, t, _ = self._distance.query(q)
             w, k = self.winding(q, threads)
             n_exact += k
             dist[s : s + POINT_BATCH] = np.where(w > WINDING_INSIDE_THRESHOLD, -d, d)
-            tri[s : s + POINT_BATCH] = t
+            tri[s : s + POINT_BATCH] = self.single.distance_index[t]
             wind[s : s + POINT_BATCH] = w
         return SignedDistanceResult(dist, tri, wind, self.method, n_exact)
 
