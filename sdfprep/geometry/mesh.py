@@ -236,8 +236,9 @@ def _coplanar_part_faces(v: np.ndarray, f: np.ndarray, face_component: np.ndarra
     comp = face_component[ok]
     flagged = np.zeros(len(n), bool)
     for shift in (0.0, 0.5):
-        key = np.floor(np.c_[n * 1e6, d * 1e6] + shift).astype(np.int64)
-        _, group = np.unique(key, axis=0, return_inverse=True)
+        key = np.ascontiguousarray(np.floor(np.c_[n * 1e6, d * 1e6] + shift).astype(np.int64))
+        # rows as opaque 32-byte items: a 1-D unique, much faster than unique(axis=0)
+        _, group = np.unique(key.view(np.dtype((np.void, 32))).reshape(-1), return_inverse=True)
         group = group.reshape(-1)
         # a group is mixed when its faces do not all belong to one component
         cmin = np.full(group.max() + 1, np.iinfo(np.int64).max)

@@ -34,6 +34,7 @@ from ..tolerances import (
     UNIFORM_POINTS_PER_MESH,
 )
 from .mesh import triangle_areas
+from .distance import spatial_order
 from .signed import MeshSDF
 
 #: Values of :attr:`SdfSamples.source_mesh`.
@@ -222,6 +223,19 @@ def _sample_positions(mesh: MeshSDF, norm: Normalisation, config: SamplingConfig
             np.concatenate(sources))
 
 
+def _unsort(result, order: np.ndarray):
+    """A query result on ``points[order]`` put back in the order of ``points``."""
+    from dataclasses import replace
+
+    out = {}
+    for name in ("distance", "triangle", "winding"):
+        a = getattr(result, name)
+        b = np.empty_like(a)
+        b[order] = a
+        out[name] = b
+    return replace(result, **out)
+
+
 def sample_sdf(hand_vertices, hand_faces, object_vertices, object_faces, seed: int,
                config: SamplingConfig | None = None, threads: int | None = None,
                hand_sdf: MeshSDF | None = None, object_sdf: MeshSDF | None = None,
@@ -259,8 +273,11 @@ def sample_sdf(hand_vertices, hand_faces, object_vertices, object_faces, seed: i
     hp, hl, ht = _sample_positions(hand, norm, config, rng)
     op, ol, ot = _sample_positions(obj, norm, config, rng)
     points = np.vstack([hp, op])
-    rh = hand.query(points, threads, refine)
-    ro = obj.query(points, threads, refine)
+    # Both meshes are queried along one space-filling curve (cache locality); rows are
+    # returned in the drawing order.
+    order = spatial_order(points)
+    rh = _unsort(hand.query(points[order], threads, refine, presorted=True), order)
+    ro = _unsort(obj.query(points[order], threads, refine, presorted=True), order)
     return SdfSamples(
         points=points,
         sdf_hand=rh.distance,

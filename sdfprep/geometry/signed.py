@@ -42,7 +42,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..tolerances import POINT_BATCH, WINDING_INSIDE_THRESHOLD, WINDING_RAYS
-from .distance import CertifiedDistance, TriangleScene
+from .distance import CertifiedDistance, TriangleScene, spatial_order
 from .mesh import MeshTopology, as_mesh_arrays, face_cross, mesh_topology
 from .twins import single_sided
 from .winding import (
@@ -195,12 +195,14 @@ class MeshSDF:
             return fast_winding_numbers(self._sign_vertices, self._sign_faces, points)
         return exact_winding_numbers(self._sign_vertices, self._sign_faces, points), len(points)
 
-    def query(self, points, threads: int | None = None, refine: bool = True
-              ) -> SignedDistanceResult:
+    def query(self, points, threads: int | None = None, refine: bool = True,
+              presorted: bool = False) -> SignedDistanceResult:
         """Signed distances of ``points`` (N, 3) to the mesh; batched to bound memory.
 
         Distances are always the certified float64 ones; ``refine`` is accepted for
         compatibility and has no effect (it used to choose float32 closest points).
+        ``presorted=True`` says the points are already in
+        :func:`~sdfprep.geometry.distance.spatial_order` (skips sorting them again).
         """
         p = np.ascontiguousarray(points, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
@@ -211,13 +213,16 @@ class MeshSDF:
         wind = np.empty(n)
         n_exact = 0
         for s in range(0, n, POINT_BATCH):
-            q = p[s : s + POINT_BATCH]
+            # queried along a space-filling curve (cache locality), results put back in order
+            m = min(POINT_BATCH, n - s)
+            order = s + (np.arange(m) if presorted else spatial_order(p[s : s + m]))
+            q = p[order]
             d, t, _ = self._distance.query(q)
             w, k = self.winding(q, threads)
             n_exact += k
-            dist[s : s + POINT_BATCH] = np.where(w > WINDING_INSIDE_THRESHOLD, -d, d)
-            tri[s : s + POINT_BATCH] = self.single.distance_index[t]
-            wind[s : s + POINT_BATCH] = w
+            dist[order] = np.where(w > WINDING_INSIDE_THRESHOLD, -d, d)
+            tri[order] = self.single.distance_index[t]
+            wind[order] = w
         return SignedDistanceResult(dist, tri, wind, self.method, n_exact)
 
 
