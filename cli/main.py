@@ -74,27 +74,23 @@ def demo(out_dir: str, samples: int, workers: int, seed: int) -> None:
 @click.option("--no-double-sided", is_flag=True, help="Skip the double-sided test.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
 def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool) -> None:
-    """Topology, sign method and double-sided verdict of one mesh file (OBJ, PLY, ...)."""
+    """Topology, twin faces, sign method and double-sided verdict of one mesh file."""
+    from sdfprep.geometry.report import mesh_report
     from sdfprep.io_mesh import load_mesh_file
 
     v, f = load_mesh_file(mesh_file)
-    topo = sdfprep.mesh_topology(v, f)
-    report = {"file": mesh_file, "vertices": int(len(v)), "faces": int(len(f)),
-              "closed": topo.is_closed, "components": topo.components,
-              "boundary_edges": topo.boundary_edges,
-              "nonmanifold_edges": topo.nonmanifold_edges,
-              "misoriented_edges": topo.misoriented_edges,
-              "coplanar_part_faces": topo.coplanar_part_faces,
-              "volume": topo.volume, "sign_method": sdfprep.choose_sign_method(topo)}
-    if not no_double_sided:
-        r = sdfprep.double_sided_test(v, f, name=mesh_file)
-        report.update(double_sided_rejected=r.rejected, wrong_obs_ratio=r.wrong_obs_ratio,
-                      bad_tri_ratio=r.bad_tri_ratio)
+    report = {"file": mesh_file, **mesh_report(v, f, double_sided=not no_double_sided,
+                                                name=mesh_file)}
     if as_json:
         click.echo(json.dumps(report, indent=2))
-    else:
-        for k, val in report.items():
-            click.echo(f"{k:>20}: {val}")
+        return
+    for k, val in report.items():
+        if isinstance(val, dict):
+            click.echo(f"{k}:")
+            for k2, v2 in val.items():
+                click.echo(f"{k2:>24}: {v2}")
+        else:
+            click.echo(f"{k:>24}: {val}")
 
 
 class _Progress:
@@ -353,6 +349,14 @@ def _print_stats(s: dict) -> None:
                f"-{p['hand_neg']}, object +{p['obj_pos']} -{p['obj_neg']} (all samples)")
     for k, v in s["sign_methods"].items():
         click.echo(f"  sign method {k}: {v} samples")
+    tw = s.get("twins") or {}
+    if tw.get("samples_recorded"):
+        inside = tw["min_object_inside_fraction"]
+        click.echo(f"  twin faces: {tw['samples_with_two_sided_objects']} kept samples had "
+                   f"two-sided objects ({tw['object_twin_sets']} twin sets, "
+                   f"{tw['object_faces_reoriented']} faces turned outwards, "
+                   f"{tw['object_faces_dropped']} dropped); smallest object inside fraction "
+                   + (f"{100 * inside:.1f} %" if inside is not None else "n/a"))
     sc = s.get("scale") or {}
     if sc.get("scale_factor"):
         q = sc["per_sample_scale_quantiles"]

@@ -113,11 +113,35 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
         "seconds_per_sample": ({"mean": float(secs.mean()), "median": float(np.median(secs)),
                                 "max": float(secs.max())} if len(secs) else {}),
     }
+    result["twins"] = _twin_summary(cols, kept)
     if "filter_chain" in m:
         result["filter_chain"] = m["filter_chain"]
     if check:
         result["check"] = check_output(out, m)
     return result
+
+
+def _twin_summary(cols: dict, kept: np.ndarray) -> dict:
+    """Twin-face handling over the kept samples (manifest columns of engine version 2).
+
+    ``samples_with_two_sided_objects``: kept samples whose object had twin sets of both
+    windings (ShapeNet's two-sided faces), reduced to a single-sided mesh before signing;
+    ``object_faces_reoriented`` / ``object_faces_dropped``: summed over those samples;
+    ``min_object_inside_fraction``: the smallest fraction of a kept object's near-surface
+    points that lie inside it (the ``no_interior`` guard keeps it above its threshold).
+    """
+    twins = cols.get("twins_object") or [None] * len(kept)
+    inside = cols.get("inside_fraction") or [None] * len(kept)
+    rec = [t for t, k in zip(twins, kept) if k and t is not None]
+    fr = [x[1] for x, k in zip(inside, kept) if k and x is not None]
+    return {
+        "samples_with_two_sided_objects": int(sum(1 for t in rec if t[1] > 0)),
+        "object_twin_sets": int(sum(t[0] for t in rec)),
+        "object_faces_reoriented": int(sum(t[2] for t in rec)),
+        "object_faces_dropped": int(sum(t[3] for t in rec)),
+        "min_object_inside_fraction": float(min(fr)) if fr else None,
+        "samples_recorded": len(rec),
+    }
 
 
 def check_output(out_dir, manifest: dict | None = None) -> dict:

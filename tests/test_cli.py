@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 import trimesh
 
 from cli.main import main
@@ -51,8 +54,29 @@ def test_inspect_mesh_json(tmp_path, capsys):
     trimesh.Trimesh(v, f).export(path)
     assert main(["inspect-mesh", str(path), "--json", "--no-double-sided"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["closed"] and report["sign_method"] == "ray_winding"
-    assert report["faces"] == len(f)
+    assert report["stored"]["closed"] and report["sign_method"] == "ray_winding"
+    assert report["faces"] == len(f) and report["twins"]["twin_sets"] == 0
+
+
+def test_inspect_mesh_reports_twin_faces(tmp_path, capsys):
+    """A sphere stored twice (ShapeNet's two-sided faces): volume 0 as stored, closed once
+    reduced; the double-sided test keeps it."""
+    v, f = fx.sphere(2)
+    path = tmp_path / "doubled.obj"
+    lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in np.vstack([v, v])]
+    for a, b, c in f:
+        lines.append(f"f {c + 1 + len(v)} {b + 1 + len(v)} {a + 1 + len(v)}")  # inward first
+        lines.append(f"f {a + 1} {b + 1} {c + 1}")
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["inspect-mesh", str(path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["stored"]["volume"] == pytest.approx(0.0, abs=1e-9)
+    assert report["twins"]["opposite_sets"] == len(f) == report["twins"]["reoriented_faces"]
+    assert report["single_sided"]["closed"] and report["single_sided"]["volume"] > 3.0
+    assert report["sign_method"] == "ray_winding"
+    assert report["double_sided"]["rejected"] is False
+    assert main(["inspect-mesh", str(path), "--no-double-sided"]) == 0
+    assert "opposite_sets" in capsys.readouterr().out
 
 
 def test_corrupt_mesh_is_a_clear_error(tmp_path, capsys):

@@ -172,8 +172,10 @@ def triangulate(polys) -> np.ndarray:
     as (a, b, c), (c, d, a); larger polygons as a fan (0, k, k + 1)."""
     tris = []
     for p in polys:
-        tris.extend((p[0], p[k], p[k + 1]) if len(p) != 4 or k == 1 else (p[2], p[3], p[0])
-                    for k in range(1, len(p) - 1))
+        if len(p) == 4:
+            tris += [(p[0], p[1], p[2]), (p[2], p[3], p[0])]
+        else:
+            tris += [(p[0], p[k], p[k + 1]) for k in range(1, len(p) - 1)]
     return np.array(tris, dtype=np.int64).reshape(-1, 3)
 
 
