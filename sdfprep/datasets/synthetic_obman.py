@@ -113,187 +113,476 @@ class SyntheticObMan:
         return self.shapenet_root / m.class_id / m.model_id / "models"
 
 
-# ============================================================================ geometry
-def _revolve(profile, n_seg):
-    """Surface of revolution about +y. profile: (r, y) pairs bottom -> top; r == 0 is a pole.
+# ============================================================================ models
+@dataclass
+class _Part:
+    """One loose part of a model and how the generator writes it.
 
-    Returns vertices (V, 3) and polygons (quads between rings, triangles at poles), with
-    a consistent orientation (outward for a profile running bottom -> top on the +r side).
+    ``polys`` are the part's true (outward, single-sided) polygons; everything else says how
+    the OBJ damages them, like real ShapeNetCore.v2 files do.
     """
-    ang = 2 * np.pi * np.arange(n_seg) / n_seg
-    verts, rings = [], []
-    for r, y in profile:
-        if r == 0.0:
-            rings.append([len(verts)])
-            verts.append((0.0, y, 0.0))
+
+    group: str  # o/g group (several consecutive parts may share one)
+    vertices: np.ndarray  # (n, 3) float64, model units before normalisation
+    polys: list  # outward polygons (tuples of local vertex indices)
+    closed: bool = True
+    doubled: np.ndarray | None = None  # (P,) bool: polygon written twice (both windings)
+    outward_first: np.ndarray | None = None  # (P,) bool: outward copy written before its twin
+    twin_vertices: str = "same"  # twins use the same v lines | "duplicate" block | "per_face"
+    flipped: frozenset = frozenset()  # polygons written once, reversed
+    removed: frozenset = frozenset()  # polygons not written (holes); kept in the reference
+    extra_vertices: np.ndarray | None = None  # (k, 3) written after `vertices` (fins)
+    extra_polys: list = field(default_factory=list)  # written, not in the reference (fins)
+
+    def set_doubling(self, mode: str, rng: np.random.Generator | None = None,
+                     fraction: float = 0.5):
+        """mode: none | first | last | mixed | partial (``fraction`` of the polygons, mixed
+        order); rng seeds mixed/partial."""
+        n = len(self.polys)
+        if mode == "none":
+            self.doubled, self.outward_first = np.zeros(n, bool), np.ones(n, bool)
+        elif mode in ("first", "last"):
+            self.doubled, self.outward_first = np.ones(n, bool), np.full(n, mode == "first")
+        elif mode == "mixed":
+            self.doubled, self.outward_first = np.ones(n, bool), rng.random(n) < 0.5
+        elif mode == "partial":
+            self.doubled, self.outward_first = rng.random(n) < fraction, rng.random(n) < 0.5
         else:
-            start = len(verts)
-            verts.extend((r * np.cos(a), y, -r * np.sin(a)) for a in ang)
-            rings.append(list(range(start, start + n_seg)))
-    polys = []
-    for a, b in zip(rings[:-1], rings[1:]):
-        for j in range(n_seg):
-            j1 = (j + 1) % n_seg
-            if len(a) == 1:
-                polys.append((a[0], b[j], b[j1]))
-            elif len(b) == 1:
-                polys.append((a[j], b[0], a[j1]))
-            else:
-                polys.append((a[j], b[j], b[j1], a[j1]))
-    return np.array(verts, dtype=np.float64), polys
+            raise ValueError(mode)
+        return self
 
 
-def _torus(major, minor, n_u, n_v, centre):
-    """Closed torus in the x-y plane (axis z) about `centre`, quads."""
-    u = 2 * np.pi * np.arange(n_u) / n_u
-    v = 2 * np.pi * np.arange(n_v) / n_v
-    uu, vv = np.meshgrid(u, v, indexing="ij")
-    x = (major + minor * np.cos(vv)) * np.cos(uu)
-    y = (major + minor * np.cos(vv)) * np.sin(uu)
-    z = minor * np.sin(vv)
-    verts = np.stack([x, y, z], axis=-1).reshape(-1, 3) + np.asarray(centre)
-    idx = np.arange(n_u * n_v).reshape(n_u, n_v)
-    polys = []
-    for i in range(n_u):
-        for j in range(n_v):
-            i1, j1 = (i + 1) % n_u, (j + 1) % n_v
-            polys.append((idx[i, j], idx[i1, j], idx[i1, j1], idx[i, j1]))
-    return verts, polys
+def _part(group, v, polys, doubling="none", rng=None, twin_vertices="same", **kw) -> _Part:
+    """A closed part with outward polygons and the given doubling."""
+    return _Part(group, v, orient_outward(v, polys), twin_vertices=twin_vertices,
+                 **kw).set_doubling(doubling, rng)
 
 
-def _box(extents):
-    hx, hy, hz = np.asarray(extents) / 2.0
-    verts = np.array([[sx * hx, sy * hy, sz * hz]
-                      for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-    # corner index = 4*(sx>0) + 2*(sy>0) + (sz>0); quads with outward normals
-    polys = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    return verts, polys
+def _placed(v, R=None, t=(0.0, 0.0, 0.0), scale=(1.0, 1.0, 1.0)):
+    """Vertices scaled per axis, then rotated by R, then translated by t."""
+    v = np.asarray(v, np.float64) * np.asarray(scale, np.float64)
+    if R is not None:
+        v = v @ np.asarray(R).T
+    return v + np.asarray(t, np.float64)
 
 
-def _triangulate(polys):
-    tris = []
-    for p in polys:
-        if len(p) == 3:
-            tris.append(p)
-        else:
-            tris.append((p[0], p[1], p[2]))
-            tris.append((p[2], p[3], p[0]))
-    return np.array(tris, dtype=np.int64)
-
-
-def _signed_volume(v, tris):
-    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
-def _orient(v, polys):
-    """Flip all polygons if the (closed) part has negative volume."""
-    if _signed_volume(v, _triangulate(polys)) < 0:
-        return [tuple(reversed(p)) for p in polys]
-    return polys
-
-
-def _model_parts(name):
-    """Parts [(group name, vertices, polygons)] of a named model, before normalisation."""
+def _model_parts(name: str) -> list[_Part]:
+    """The parts of a named model (model units, before normalisation), fixed seed."""
+    rng = np.random.default_rng(int(hashlib.md5(name.encode()).hexdigest()[:8], 16))
     if name == "can":
-        v, p = _revolve([(0.0, -0.6), (0.33, -0.6), (0.33, -0.2), (0.33, 0.2), (0.33, 0.6),
-                         (0.0, 0.6)], 32)
-        return [("can", v, _orient(v, p))]
+        v, p = revolve([(0.0, -0.6), (0.33, -0.6), (0.33, -0.2), (0.33, 0.2), (0.33, 0.6),
+                        (0.0, 0.6)], 32)
+        return [_part("can", v, p, "first")]
     if name == "mug":
-        bv, bp = _revolve([(0.0, -0.5), (0.4, -0.5), (0.4, 0.0), (0.4, 0.5), (0.0, 0.5)], 32)
-        hv, hp = _torus(0.27, 0.06, 24, 10, centre=(0.52, 0.0, 0.0))
-        return [("body", bv, _orient(bv, bp)), ("handle", hv, _orient(hv, hp))]
+        bv, bp = revolve([(0.0, -0.5), (0.4, -0.5), (0.4, 0.0), (0.4, 0.5), (0.0, 0.5)], 32)
+        hv, hp = torus(0.27, 0.06, 24, 10, centre=(0.52, 0.0, 0.0))
+        return [_part("body", bv, bp, "last", twin_vertices="duplicate"),
+                _part("handle", hv, hp, "last", twin_vertices="duplicate")]
     if name == "bowl":
-        k = 8  # rings from the bottom pole to the rim
-        th = np.linspace(0.0, np.pi / 2, k + 1)
-        prof = [(float(np.sin(t)), float(-np.cos(t))) for t in th]
-        prof[0] = (0.0, -1.0)
-        v, p = _revolve(prof, 32)  # open at the rim (y = 0): zero thickness
-        return [("bowl", v, p)]
+        th = np.linspace(0.0, np.pi / 2, 9)  # 8 rings from the bottom pole to the rim
+        prof = [(0.0, -1.0)] + [(float(np.sin(t)), float(-np.cos(t))) for t in th[1:]]
+        v, p = revolve(prof, 32)  # open at the rim (y = 0): zero thickness
+        return [_Part("bowl", v, p, closed=False).set_doubling("none")]
     if name == "bottle":
         t = np.linspace(0.0, 1.0, 58)
         y = -0.5 + t
         r = np.where(y < 0.15, 0.18, 0.18 - 0.11 * np.clip((y - 0.15) / 0.15, 0, 1))
         r = r * (1.0 - 0.05 * np.cos(12 * np.pi * t))
         prof = [(0.0, -0.5)] + [(float(a), float(b)) for a, b in zip(r, y)] + [(0.0, 0.5)]
-        v, p = _revolve(prof, 96)
-        p = _orient(v, p)
-        tris = _triangulate(p)  # every triangle with its own 3 vertices
-        return [("bottle", v[tris.reshape(-1)], [tuple(range(3 * i, 3 * i + 3))
-                                                  for i in range(len(tris))])]
+        v, p = revolve(prof, 96)
+        tris = [tuple(t) for t in triangulate(orient_outward(v, p))]
+        return [_part("bottle", v, tris, "mixed", rng, twin_vertices="per_face")]
     if name == "remote":
-        v, p = _box((0.2, 0.08, 1.0))
-        return [("remote", v, _orient(v, p))]
+        v, p = box((0.2, 0.08, 1.0))
+        return [_part("remote", v, p, flipped=frozenset({4}))]  # the -z end cap, 2 triangles
+    if name == "jar":
+        body = revolve([(0.0, -0.5), (0.30, -0.5), (0.34, -0.46), (0.36, -0.32), (0.36, -0.1),
+                        (0.36, 0.1), (0.32, 0.22), (0.24, 0.28), (0.22, 0.30), (0.22, 0.36),
+                        (0.0, 0.36)], 40)
+        lid = cylinder(0.25, 0.10, 40, bands=2)
+        knob = sphere(0.06, 16, 8)
+        band = torus(0.36, 0.02, 40, 8)
+        return [
+            _part("body", *body, "partial", rng, twin_vertices="duplicate"),
+            _part("lid", _placed(lid[0], t=(0.0, 0.37, 0.0)), lid[1], "partial", rng),
+            _part("lid", _placed(knob[0], t=(0.0, 0.44, 0.0)), knob[1], "partial", rng),
+            _part("band", _placed(band[0], rotation_about("x", np.pi / 2), (0.0, -0.1, 0.0)),
+                  band[1], "partial", rng),
+        ]
+    if name == "knife":
+        nx, ny = 40, 6
+        x = np.linspace(-0.5, 0.15, nx + 1)
+        s = np.sqrt(np.clip((x + 0.5) / 0.65, 0.05, 1.0))  # narrow tip at x = -0.5
+        u = np.linspace(0.0, 1.0, ny + 1)
+        yy = 0.05 - 0.11 * s[:, None] * u[None, :]
+        zz = 0.15 * (yy - 0.05) ** 2 + 0.02 * ((x[:, None] - 0.15) / 0.65) ** 2
+        xx = np.broadcast_to(x[:, None], yy.shape)
+        sheet_v = np.stack([xx, yy, zz], axis=-1).reshape(-1, 3)
+        idx = np.arange(sheet_v.shape[0]).reshape(nx + 1, ny + 1)
+        sheet_p = [(idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1])
+                   for i in range(nx) for j in range(ny)]
+        sheet = _Part("blade", sheet_v, sheet_p, closed=False,
+                      twin_vertices="duplicate").set_doubling("first")
+        hv, hp = cylinder(0.035, 0.4, 24, bands=4)
+        handle = _part("handle", _placed(hv, rotation_about("z", -np.pi / 2), (0.3, 0.0, 0.0)),
+                       hp, "first")
+        return [sheet, handle]
+    if name == "camera":
+        return _camera_parts(rng)
     raise KeyError(name)
 
 
-#: name -> (synset name, pkl cache?, closed?)
+def _camera_parts(rng: np.random.Generator) -> list[_Part]:
+    """~200 loose, overlapping closed parts (x right, y up, lens along +z), then damage:
+    partial doubling, positions duplicated per token, flipped faces, holes, fins."""
+    W, H, D = 1.0, 0.62, 0.36  # body
+    parts: list[_Part] = []
+
+    def add(group, vp, R=None, t=(0.0, 0.0, 0.0), scale=(1.0, 1.0, 1.0)):
+        parts.append(_Part(group, _placed(vp[0], R, t, scale), list(vp[1])))
+
+    def on_face(axis, sign, margin):
+        """A random point on the body face normal to ``axis`` (outward ``sign``)."""
+        p = (rng.random(3) - 0.5) * (np.array([W, H, D]) - 2 * margin)
+        p[axis] = sign * [W, H, D][axis] / 2
+        return p
+
+    rz = rotation_about("x", np.pi / 2)  # revolve axis +y -> +z
+    add("body", grid_box((W, H, D), (24, 14, 8)))
+    add("body", grid_box((0.16, 0.56, 0.14), (4, 12, 4)), t=(0.40, -0.01, 0.20))  # grip
+    add("body", grid_box((0.30, 0.12, 0.25), (6, 3, 5)), t=(0.0, 0.34, -0.01))  # viewfinder
+    add("body", box((0.10, 0.02, 0.08)), t=(0.0, 0.405, -0.01))  # hot shoe
+    add("body", box((0.5, 0.32, 0.012)), t=(-0.12, 0.03, -0.181))  # screen
+    for x in (-0.5, 0.5):  # strap lugs through the side walls
+        add("body", torus(0.04, 0.012, 16, 8), rotation_about("y", np.pi / 2), (x, 0.22, 0.0))
+    for r, z0, z1 in ((0.20, 0.10, 0.30), (0.18, 0.26, 0.43), (0.16, 0.41, 0.53)):
+        add("lens", cylinder(r, z1 - z0, 64, bands=3), rz, (0.0, -0.02, 0.5 * (z0 + z1)))
+    add("lens", sphere(0.14, 64, 16), rz, (0.0, -0.02, 0.53), (1.0, 0.3, 1.0))  # glass
+    for z in (0.2, 0.35):  # focus rings
+        add("lens", torus(0.19 if z < 0.3 else 0.175, 0.012, 48, 8), None, (0.0, -0.02, z))
+    add("controls", cylinder(0.08, 0.05, 48, bands=3), None, (-0.3, 0.335, 0.0))  # mode dial
+    add("controls", cylinder(0.04, 0.04, 16, bands=2), None, (0.35, 0.325, 0.05))  # shutter
+    add("controls", box((0.07, 0.03, 0.03)), None, (0.22, 0.315, 0.08))  # power lever
+    for _ in range(40):  # back buttons, half sunk into the back
+        r = float(rng.uniform(0.015, 0.03))
+        add("buttons", cylinder(r, 0.03, 16, bands=2), rz, on_face(2, -1, 0.04))
+    for _ in range(20):  # top buttons
+        r = float(rng.uniform(0.012, 0.025))
+        add("buttons", cylinder(r, 0.03, 16, bands=2), None, on_face(1, 1, 0.04))
+    for _ in range(40):  # screws on the bottom
+        r = float(rng.uniform(0.006, 0.012))
+        add("details", cylinder(r, 0.016, 8, bands=2), None, on_face(1, -1, 0.03))
+    for _ in range(40):  # bumps anywhere on the body, some overlapping each other
+        axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
+        add("details", sphere(float(rng.uniform(0.008, 0.03)), 12, 8), None,
+            on_face(axis, sign, 0.03))
+    for _ in range(40):  # small boxes (ports, grills, labels), randomly rotated
+        axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
+        add("details", box(rng.uniform(0.02, 0.06, 3)), random_rotation(rng),
+            on_face(axis, sign, 0.04))
+    for p in parts:
+        p.polys = orient_outward(p.vertices, p.polys)
+
+    # ---- damage
+    n = len(parts)
+    kind = rng.choice(["none", "full", "partial"], size=n, p=[0.55, 0.33, 0.12])
+    kind[0] = "full"  # the body is stored two-sided, as in most real files
+    for k, p in enumerate(parts):
+        if kind[k] == "full":
+            p.set_doubling(str(rng.choice(["first", "last", "mixed"])), rng)
+        elif kind[k] == "partial":
+            p.set_doubling("partial", rng)
+        else:
+            p.set_doubling("none")
+        if p.doubled.any():
+            p.twin_vertices = str(rng.choice(["same", "duplicate", "per_face"]))
+    single = [k for k in range(n) if kind[k] == "none"]
+    chosen = rng.choice(single, size=18, replace=False)
+    for k in chosen[:8]:  # flipped faces
+        p = parts[k]
+        p.flipped = frozenset(int(i) for i in rng.choice(len(p.polys), size=2, replace=False))
+    for k in chosen[8:14]:  # holes: one polygon removed
+        p = parts[k]
+        p.removed = frozenset({int(rng.integers(len(p.polys)))})
+    for k in chosen[14:]:  # a fin quad along an existing edge: 3 faces share that edge
+        p = parts[k]
+        poly = p.polys[int(rng.integers(len(p.polys)))]
+        a, b = poly[0], poly[1]
+        va, vb = p.vertices[a], p.vertices[b]
+        nrm = np.cross(p.vertices[poly[1]] - va, p.vertices[poly[2]] - va)
+        out = 0.02 * nrm / np.linalg.norm(nrm)
+        m = len(p.vertices)
+        p.extra_vertices = np.array([vb + out, va + out])
+        p.extra_polys = [(a, b, m, m + 1)]
+    return parts
+
+
+#: The models: name -> (synset name, pkl cache?, doubling, closed after twin reduction,
+#: reference closed, expected_rejected). Order = MODEL_NAMES (the camera, expensive, last).
 _MODELS = {
-    "can": ("can", True, True),
-    "mug": ("mug", False, True),
-    "bowl": ("bowl", False, False),
-    "bottle": ("bottle", False, True),
-    "remote": ("remote", True, True),
+    "can": ("can", True, "outward_first", True, True, False),
+    "mug": ("mug", False, "outward_last", True, True, False),
+    "bowl": ("bowl", False, "none", False, False, True),
+    "bottle": ("bottle", False, "mixed", True, True, False),
+    "remote": ("remote", True, "none", True, True, False),
+    "jar": ("jar", False, "partial", True, True, False),
+    "knife": ("knife", False, "outward_first", False, False, True),
+    "camera": ("camera", False, "partial", False, True, False),
 }
 MODEL_NAMES = tuple(_MODELS)
+
+
+def model_names_closed() -> tuple[str, ...]:
+    """Names of the models whose surface is closed once twins are reduced to their outward
+    copy and flipped faces un-flipped (their :func:`reference_mesh` is exactly that
+    surface: a closed, outward mesh)."""
+    return tuple(n for n, spec in _MODELS.items() if spec[3])
 
 
 def _model_id(name: str) -> str:
     return hashlib.md5(f"sdfprep-synthetic-shapenet-{name}".encode()).hexdigest()
 
 
-def _fmt(x: float) -> str:
-    s = f"{x:.6f}"
-    return "0.000000" if s == "-0.000000" else s
+def _format_rows(prefix: str, rows: np.ndarray) -> list[str]:
+    """OBJ lines ``prefix x y [z]`` with 6 decimals (never ``-0.000000``)."""
+    if not len(rows):
+        return []
+    fmt = prefix + " ".join(["%.6f"] * rows.shape[1])
+    text = "\n".join(fmt % tuple(r) for r in rows.tolist())
+    return (" " + text).replace(" -0.000000", " 0.000000")[1:].split("\n")
 
 
-def shapenet_obj_text(name: str) -> str:
-    """OBJ text of a named synthetic model, written like ShapeNetCore.v2's files."""
-    parts = _model_parts(name)
-    allv = np.concatenate([p[1] for p in parts])
+@dataclass(frozen=True)
+class _Built:
+    """A model as written: OBJ text, the parsed mesh, the reference and the counts."""
+
+    text: str
+    vertices: np.ndarray  # (V, 3) float64, = parse_obj of `text`
+    faces: np.ndarray  # (F, 3) int64, = parse_obj of `text`
+    ref_vertices: np.ndarray  # (R, 3) float64
+    ref_faces: np.ndarray  # (G, 3) int64
+    twin_faces: int
+    flipped_faces: int
+    parts: int
+
+
+def _build_obj(parts: list[_Part]) -> _Built:
+    """Normalise the parts to a unit-diagonal box at the origin and write them."""
+    allv = np.concatenate([p.vertices for p in parts]
+                          + [p.extra_vertices for p in parts if p.extra_vertices is not None])
     lo, hi = allv.min(axis=0), allv.max(axis=0)
     centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
     lines = ["# synthetic ShapeNet-like model (sdfprep, licence-free)",
              "mtllib model_normalized.mtl"]
-    offset = 0
-    for k, (group, v, polys) in enumerate(parts):
-        vn = (v - centre) / diag
+    file_v, file_f, ref_v, ref_f = [], [], [], []
+    n_file = n_ref = 0
+    twins = flips = 0
+    group = None
+    n_groups = 0
+    for part in parts:
+        own = part.vertices if part.extra_vertices is None else np.concatenate(
+            [part.vertices, part.extra_vertices])
+        vn = (own - centre) / diag
+        v_lines = _format_rows("v ", vn)
+        v_vals = np.array([[float(x) for x in ln.split()[1:]] for ln in v_lines])
+        vt_lines = _format_rows("vt ", 0.5 + vn[:, :2])
         nrm = vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
-        lines += [f"o {group}", f"g {group}", f"usemtl material_{k}"]
-        lines += [f"v {_fmt(a)} {_fmt(b)} {_fmt(c)}" for a, b, c in vn]
-        lines += [f"vt {_fmt(0.5 + a)} {_fmt(0.5 + b)}" for a, b, _ in vn]
-        lines += [f"vn {_fmt(a)} {_fmt(b)} {_fmt(c)}" for a, b, c in nrm]
-        for p in polys:
-            lines.append("f " + " ".join(f"{i + 1 + offset}/{i + 1 + offset}/{i + 1 + offset}"
-                                         for i in p))
-        offset += len(v)
-    return "\n".join(lines) + "\n"
+        vn_lines, vn_neg = _format_rows("vn ", nrm), _format_rows("vn ", -nrm)
+
+        # face lines as (local polygon, twin?) in file order
+        seq = []
+        for k, poly in enumerate(part.polys):
+            if k in part.removed:
+                continue
+            rev = reversed_polygon(poly)
+            if part.doubled[k]:
+                pair = [(poly, False), (rev, True)]
+                seq += pair if part.outward_first[k] else pair[::-1]
+                twins += len(poly) - 2
+            elif k in part.flipped:
+                seq.append((rev, False))
+                flips += len(poly) - 2
+            else:
+                seq.append((poly, False))
+        seq += [(tuple(p), False) for p in part.extra_polys]
+
+        # vertex lines and the global (0-based) indices of every face line
+        m = len(own)
+        if part.twin_vertices == "per_face":  # every face line owns its vertices
+            rows = np.array([i for poly, _ in seq for i in poly], np.int64)
+            neg = np.array([tw for poly, tw in seq for _ in poly], bool)
+            polys_global, start = [], n_file
+            for poly, _ in seq:
+                polys_global.append(tuple(range(start, start + len(poly))))
+                start += len(poly)
+        elif part.twin_vertices == "duplicate":  # twins use a second block of v lines
+            rows = np.r_[np.arange(m), np.arange(m)]
+            neg = np.r_[np.zeros(m, bool), np.ones(m, bool)]
+            polys_global = [tuple(n_file + i + (m if tw else 0) for i in poly)
+                            for poly, tw in seq]
+        else:
+            rows, neg = np.arange(m), np.zeros(m, bool)
+            polys_global = [tuple(n_file + i for i in poly) for poly, _ in seq]
+
+        if part.group != group:
+            group = part.group
+            lines += [f"o {group}", f"g {group}", f"usemtl material_{n_groups % 4}"]
+            n_groups += 1
+        lines += [v_lines[i] for i in rows]
+        lines += [vt_lines[i] for i in rows]
+        lines += [(vn_neg if ng else vn_lines)[i] for i, ng in zip(rows, neg)]
+        lines += ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in poly)
+                  for poly in polys_global]
+        file_v.append(v_vals[rows])
+        file_f.append(triangulate(polys_global))
+        n_file += len(rows)
+        ref_v.append(v_vals[:len(part.vertices)])
+        ref_f.append(triangulate(part.polys) + n_ref)
+        n_ref += len(part.vertices)
+
+    rv, rf = merge_positions(np.concatenate(ref_v), np.concatenate(ref_f))
+    used = np.zeros(len(rv), bool)
+    used[rf.reshape(-1)] = True
+    remap = np.cumsum(used) - 1
+    arrays = [np.concatenate(file_v), np.concatenate(file_f), rv[used], remap[rf]]
+    for a in arrays:
+        a.setflags(write=False)
+    return _Built("\n".join(lines) + "\n", *arrays, twins, flips, len(parts))
 
 
-_MTL = "newmtl material_0\nKd 0.6 0.6 0.6\nnewmtl material_1\nKd 0.4 0.4 0.7\n"
+@functools.lru_cache(maxsize=None)
+def _built(name: str) -> _Built:
+    if name not in _MODELS:
+        raise KeyError(f"unknown synthetic model {name!r}; choose from {MODEL_NAMES}")
+    return _build_obj(_model_parts(name))
 
 
-def _write_models(shapenet_root: Path) -> dict[str, tuple[SyntheticModel, np.ndarray, np.ndarray]]:
+def shapenet_obj_text(name: str) -> str:
+    """OBJ text of a named synthetic model, written like ShapeNetCore.v2's files."""
+    return _built(name).text
+
+
+def reference_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The ground-truth single-sided mesh of a synthetic model.
+
+    In exactly the coordinates :func:`~sdfprep.datasets.shapenet.parse_obj` returns for the
+    model's OBJ (the same formatted values, parsed the same way), with every twin pair
+    reduced to its outward copy, flipped faces un-flipped and bit-identical positions merged
+    (first-occurrence order, unreferenced vertices dropped). What it is, per model:
+
+    * ``can``, ``mug``, ``bottle``, ``remote``, ``jar`` (:func:`model_names_closed`): the
+      file's surface, closed and outward (overlapping parts stay overlapping: winding 2
+      where a mug's handle pierces its body);
+    * ``bowl``: the open shell as written (the file is single-sided already);
+    * ``knife``: the blade sheet once (its +z-facing side; open) plus the closed handle;
+    * ``camera``: the ~200 closed, outward, overlapping parts BEFORE damage: the polygons
+      removed to make holes are present, the fins absent. Closed, but not the file's
+      surface near the holes and fins.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`MODEL_NAMES`.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+        Model frame, unitless (unit-diagonal bounding box of the file around the origin).
+    faces : (F, 3) int64
+    """
+    b = _built(name)
+    return b.ref_vertices.copy(), b.ref_faces.copy()
+
+
+def messy_open_model(seed: int = 0, single_sided: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """A camera-like messy ShapeNetCore.v2 model (the ``camera`` model for ``seed=0``).
+
+    ~200 loose closed parts (boxes, cylinders, spheres, tori of many sizes; most
+    overlapping), about a third of them stored two-sided (outward copy first, last or
+    mixed; some twins on duplicated positions), 16 flipped triangles, 6 holes (one polygon
+    removed from each of 6 single-sided parts) and 4 non-manifold fins (a quad hinged on an
+    existing edge, which then has 3 faces): about 28,000-31,000 triangles as stored.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the placement of the small parts and every damage choice.
+    single_sided : bool
+        Return the undamaged single-sided ground truth instead (see :func:`reference_mesh`:
+        closed, outward, overlapping parts).
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+        Unitless, normalised to a unit-diagonal bounding box around the origin; exactly what
+        ``parse_obj`` returns for the model's OBJ text (positions duplicated per token kept).
+    faces : (F, 3) int64
+    """
+    if seed == 0:
+        b = _built("camera")
+    else:
+        b = _build_obj(_camera_parts(np.random.default_rng([seed, 0x5CA3])))
+    if single_sided:
+        return b.ref_vertices.copy(), b.ref_faces.copy()
+    return b.vertices.copy(), b.faces.copy()
+
+
+_MTL = "".join(f"newmtl material_{k}\nKd {kd}\n" for k, kd in
+               enumerate(("0.6 0.6 0.6", "0.4 0.4 0.7", "0.2 0.2 0.2", "0.7 0.5 0.3")))
+
+
+def write_shapenet_models(shapenet_root, names: tuple[str, ...] | None = None
+                          ) -> dict[str, SyntheticModel]:
+    """Write the synthetic ShapeNet models (OBJ, MTL and, for some, ObMan's pkl cache).
+
+    Layout: ``<shapenet_root>/<synset>/<model id>/models/model_normalized.{obj,mtl}[,pkl]``.
+    The cache holds what ObMan's trimesh-based ``shapenet_cache.py`` stores:
+    ``{'vertices': float32 (V, 3), 'faces': int64 (F, 3)}``, positions merged, twin faces
+    kept.
+
+    Parameters
+    ----------
+    shapenet_root : str or os.PathLike
+    names : tuple of str, optional
+        Default all of :data:`MODEL_NAMES`.
+
+    Returns
+    -------
+    dict
+        name -> :class:`SyntheticModel`.
+    """
+    return {k: v[0] for k, v in _write_models(Path(shapenet_root), names).items()}
+
+
+def _write_models(shapenet_root: Path, names=None
+                  ) -> dict[str, tuple[SyntheticModel, np.ndarray, np.ndarray]]:
+    """Write the models; name -> (info, vertices, faces) as the reader will load them."""
     out = {}
-    for name, (synset_name, cache, closed) in _MODELS.items():
+    for name in names or MODEL_NAMES:
+        synset_name, cache, doubling, closed, ref_closed, rejected = _MODELS[name]
+        b = _built(name)
         class_id = OBMAN_SYNSETS[synset_name]
         mid = _model_id(name)
         folder = shapenet_root / class_id / mid / "models"
         folder.mkdir(parents=True, exist_ok=True)
-        obj = folder / "model_normalized.obj"
-        _atomic_write(obj, shapenet_obj_text(name).encode())
+        _atomic_write(folder / "model_normalized.obj", b.text.encode())
         _atomic_write(folder / "model_normalized.mtl", _MTL.encode())
-        v, f = parse_obj(str(obj), f"synthetic {name}")
-        if cache:  # what ObMan's shapenet_cache.py stores: float32 vertices, int faces
-            blob = pickle.dumps({"vertices": v.astype(np.float32), "faces": f.astype(np.int64)},
-                                protocol=3)
+        v, f = b.vertices, b.faces
+        if cache:
+            v, f = merge_positions(v, f)
+            v = v.astype(np.float32)
+            blob = pickle.dumps({"vertices": v, "faces": f}, protocol=3)
             _atomic_write(folder / "model_normalized.pkl", blob)
-            v = v.astype(np.float32).astype(np.float64)
+            v = v.astype(np.float64)
         else:
             stale = folder / "model_normalized.pkl"
             if stale.exists():
                 stale.unlink()
-        m = SyntheticModel(name, class_id, mid, len(v), len(f), closed, cache, not closed)
+        m = SyntheticModel(name, class_id, mid, len(v), len(f), closed, cache, rejected,
+                           doubling=doubling, twin_faces=b.twin_faces,
+                           flipped_faces=b.flipped_faces, parts=b.parts,
+                           reference_closed=ref_closed)
         out[name] = (m, v, f)
     return out
 
