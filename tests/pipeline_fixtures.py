@@ -24,7 +24,14 @@ def _objects():
     can = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=48)
     bowl_v, bowl_f = fx.sphere(3)
     bowl_f = bowl_f[bowl_v[bowl_f].mean(axis=1)[:, 2] < 0.1]  # open zero-thickness shell
+    # a flat square sheet: open, encloses nothing (no inside), passes with reject_double_sided off
+    x, y = np.meshgrid(np.linspace(-1, 1, 9), np.linspace(-1, 1, 9))
+    sheet_v = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    i = np.arange(81).reshape(9, 9)
+    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()
+    sheet_f = np.vstack([np.c_[a, b, c], np.c_[a, c, d]])
     return {
+        "sheet": (sheet_v * 0.05, sheet_f),
         "mug": (mug_v * 0.08, mug_f),
         "can": (np.asarray(can.vertices) * 0.07, np.asarray(can.faces)),
         "bowl": (bowl_v * 0.06, bowl_f),

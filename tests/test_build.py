@@ -211,6 +211,22 @@ def test_sample_the_writer_refuses_fails_alone(tmp_path, monkeypatch):
     assert check_output(tmp_path / "o")["ok"]
 
 
+def test_object_without_an_inside_is_rejected_not_stored(tmp_path):
+    """A flat sheet encloses nothing: with the double-sided filter off it would be stored with
+    an object SDF that is positive everywhere; the no_interior guard rejects it instead."""
+    reader = ToyReader(n=2, objects=("sheet", "mug"))
+    cfg = BuildConfig(shard_size=2, double_sided=FAST, reject_double_sided=False)
+    report = run_build(reader, cfg, tmp_path / "out")
+    m = json.loads((tmp_path / "out" / "manifest.json").read_text())["samples"]
+    assert m["status"] == ["rejected", "kept"]
+    assert m["reason"][0].startswith("no_interior_object: 0.00 %")
+    assert report.rejected == {"no_interior_object": 1}
+    assert m["inside_fraction"][1][1] > 0.1 and m["inside_fraction"][1][0] > 0.1
+    stats = compute_stats(tmp_path / "out")
+    assert stats["reasons"] == {"rejected: no_interior_object": 1}
+    assert stats["twins"]["min_object_inside_fraction"] > 0.1
+
+
 def test_older_format_version_is_named(built, tmp_path):
     """An output directory of an older format says so, instead of 'another configuration'."""
     out, reader, cfg, _ = built

@@ -88,6 +88,19 @@ def test_doubled_soup_without_reduction_has_no_inside():
     assert signed_distance(v2, f2, np.zeros((1, 3)))[0] < 0  # sdfprep: inside
 
 
+@pytest.mark.parametrize("order", ["first", "last", "mixed"])
+def test_doubled_open_mesh_is_oriented_by_what_is_seen(order):
+    """An open sphere stored twice: no volume to go by, only the visibility votes orient it."""
+    v, f = fx.open_sphere(3)
+    v2, f2 = doubled(v, f, order, seed=2, duplicate_positions=True)
+    p = fx.deepsdf_points(v, f, n_surface=1500, n_uniform=300, seed=5)
+    ref = MeshSDF(v, f)
+    got = MeshSDF(v2, f2)
+    assert got.method == ref.method == "patched_winding"
+    assert got.twins.dropped_faces == 0 and got.twins.opposite_sets == len(f)
+    np.testing.assert_allclose(got.query(p).distance, ref.query(p).distance, atol=1e-12)
+
+
 def test_twin_report_counts_sets_and_windings():
     v, f = fx.box()
     # two same-winding copies of triangle 0, an opposite twin of triangle 1, a degenerate face
@@ -265,3 +278,16 @@ def test_float32_search_is_not_enough_on_slivers():
     assert np.mean(np.abs(old - ref) > 1e-6 * ref) > 0.05  # float32 search: wrong often
     new = np.abs(signed_distance(v, f, p))
     assert np.all(np.abs(new - ref) <= 1e-6 * ref)
+
+
+def test_flat_sheet_has_no_inside():
+    """Patching a flat sheet's hole puts the patch on the sheet itself (coincident faces, which
+    a ray reports once): the patched method must not be used there (it called 13 % of the
+    points near the sheet inside); exact winding numbers never exceed 0.5."""
+    v, f = sheet()
+    v[:, 2] = 0.0
+    m = MeshSDF(v, f)
+    assert m.method == "fast_winding"
+    p = np.random.default_rng(0).normal(0, 0.05, (3000, 3))
+    res = m.query(p)
+    assert (res.distance > 0).all() and np.abs(res.winding).max() < 0.5

@@ -15,7 +15,7 @@ from sdfprep import DoubleSidedConfig, double_sided_test, mesh_topology, signed_
 from sdfprep.datasets.base import HandObjectSample
 from sdfprep.datasets.obman import OBMAN_INTRINSICS, ObManConfig, ObManReader
 from sdfprep.datasets.shapenet import parse_obj, read_model_cache
-from sdfprep.datasets.synthetic_obman import MODEL_NAMES, write_synthetic_obman
+from sdfprep.datasets.synthetic_obman import MODEL_NAMES, reference_mesh, write_synthetic_obman
 from sdfprep.errors import ConfigError, DatasetError, MeshError
 from sdfprep.mano import load_mano, mano_forward
 
@@ -183,7 +183,9 @@ def test_large_model_faces_not_wrapped(obman_tree, obman_reader):
     # every triangle owns its three consecutive vertices (f i/i/i tokens)
     assert np.array_equal(f, np.arange(3 * len(f)).reshape(-1, 3))
     assert (f.astype(np.int16) != f).any()  # what ObMan's int16 cast would have broken
-    assert mesh_topology(v, f).is_closed  # closed after welding the duplicates
+    # stored two-sided (every triangle twice); closed once welded and the twins reduced
+    assert obman_tree.models["bottle"].twin_faces == len(f) // 2
+    assert mesh_topology(*reference_mesh("bottle")).is_closed
 
 
 def test_multi_group_model_keeps_all_parts(obman_tree, obman_reader):
@@ -192,7 +194,8 @@ def test_multi_group_model_keeps_all_parts(obman_tree, obman_reader):
     obj = (obman_tree.model_dir("mug") / "model_normalized.obj").read_text()
     assert obj.count("\no ") == 2 and obj.count("\ng ") == 2
     topo = mesh_topology(s.object_rest_vertices, s.object_faces)
-    assert topo.components == 2 and topo.is_closed
+    assert topo.components == 2  # stored two-sided: closed once the twins are reduced
+    assert mesh_topology(*reference_mesh("mug")).is_closed
     assert len(s.object_faces) == obman_tree.models["mug"].n_faces
 
 
@@ -517,7 +520,8 @@ def test_generator_layout_and_meta_types(obman_tree):
 
 def test_generator_models(obman_tree):
     assert set(MODEL_NAMES) <= set(obman_tree.models)
-    synsets = {"02946921", "03797390", "02880940", "02876657", "04074963"}
+    synsets = {"02946921", "03797390", "02880940", "02876657", "04074963", "03593526",
+               "03624134", "02942699"}
     assert {m.class_id for m in obman_tree.models.values()} == synsets
     assert obman_tree.models["bottle"].n_vertices > 32767
     assert obman_tree.models["bowl"].expected_rejected
@@ -531,7 +535,10 @@ def test_generator_models(obman_tree):
         diag = np.linalg.norm(v.max(0) - v.min(0))
         assert diag == pytest.approx(1.0, abs=1e-5)  # unit-diagonal bbox at the origin
         np.testing.assert_allclose(0.5 * (v.max(0) + v.min(0)), 0, atol=1e-5)
-        assert mesh_topology(v, f).is_closed == m.closed, name
+        # as stored, closed only when there are no twins or flipped faces to repair
+        assert mesh_topology(v, f).is_closed == (m.closed and not m.twin_faces
+                                                 and not m.flipped_faces), name
+        assert mesh_topology(*reference_mesh(name)).is_closed == m.reference_closed, name
     quads = [ln for ln in (obman_tree.model_dir("remote") / "model_normalized.obj")
              .read_text().splitlines() if ln.startswith("f ") and len(ln.split()) == 5]
     assert quads

@@ -8,19 +8,59 @@ Used by the tests, the demo and benchmarks. :func:`write_synthetic_obman` writes
     <root>/obman/<split>/{segm,depth}/<id>.png          3-channel, cv2 channel order
     <root>/obman/<split>/meta/<id>.pkl                  pickle protocol 3, real key set/types
 
-Objects (ShapeNet-like OBJ text: ``mtllib``, ``o``/``g`` groups, ``usemtl``, ``v``, ``vt``,
-``vn``, ``f a/b/c`` tokens, some quads; normalised to a unit-diagonal box at the origin):
+Objects: ShapeNet-like OBJ text (``mtllib``, ``o``/``g`` groups, ``usemtl``, ``v``, ``vt``,
+``vn``, ``f a/b/c`` tokens, some quads), normalised to a unit-diagonal box at the origin, and
+messy like the real ShapeNetCore.v2 ``model_normalized.obj`` files: most store every triangle
+twice, the second copy ("twin") with the opposite winding; twins often reference a second
+``v`` line at the same position (positions duplicated per ``v/vt/vn`` token, the twin's ``vn``
+negated); some faces are flipped; models have loose overlapping parts, holes and non-manifold
+edges. :func:`reference_mesh` gives each model's ground-truth single-sided mesh.
 
-========  ==========  ==================================================================
-name      synset      what it exercises
-========  ==========  ==================================================================
-can       02946921    closed single part (revolved cylinder, quads); with the pkl cache
-mug       03797390    closed multi-part: body + a torus handle piercing the body wall
-bowl      02880940    OPEN zero-thickness hemisphere shell: the double-sided test rejects
-bottle    02876657    revolved profile, every triangle with its own 3 vertices: > 32,767
-                      vertices (the int16 pitfall of ObMan's official reader)
-remote    04074963    closed box written as quads; with the pkl cache
-========  ==========  ==================================================================
+========  ========  ======  ======  =====  ======  ======  ================================
+name      synset    faces   twins   parts  closed  reject  what it exercises
+========  ========  ======  ======  =====  ======  ======  ================================
+can       02946921  512     256     1      yes     no      revolved cylinder (quads), every
+                                                           face line immediately followed
+                                                           by its reversed twin on the SAME
+                                                           v indices; with the pkl cache
+mug       03797390  1344    672     2      yes     no      body + torus handle piercing the
+                                                           body (overlapping closed parts);
+                                                           inward copy first, outward LAST;
+                                                           the twins on a duplicate block
+                                                           of v lines (same coordinates)
+bowl      02880940  480     0       1      no      yes     OPEN zero-thickness hemisphere
+                                                           shell, single-sided
+bottle    02876657  22272   11136   1      yes     no      every face line owns its 3 v
+                                                           lines (66,816 vertices: the
+                                                           int16 pitfall of ObMan's reader);
+                                                           twin order random per triangle
+remote    04074963  12      0       1      yes     no      single-sided box of quads, the
+                                                           -z end cap FLIPPED (2 triangles);
+                                                           with the pkl cache
+jar       03593526  2767    943     4      yes     no      body, lid, knob and a band ring,
+                                                           all overlapping; ~half of the
+                                                           polygons doubled, random order
+knife     03624134  1440    720     2      no      yes     thin curved blade SHEET stored
+                                                           twice (both windings) dominating
+                                                           a small closed doubled handle
+camera    02942699  29770   9452    196    no      no      messy open model: boxes,
+                                                           cylinders, spheres, tori of many
+                                                           sizes, mostly overlapping; a
+                                                           third two-sided (first / last /
+                                                           mixed / partial, twins on the
+                                                           same, duplicated or per-face
+                                                           positions), 29 flipped
+                                                           triangles, 6 holes, 4 fins
+                                                           (non-manifold edges)
+========  ========  ======  ======  =====  ======  ======  ================================
+
+faces: triangles as stored (twins included); closed: once twins are reduced to their outward
+copy and flips undone (:func:`model_names_closed`); reject: the double-sided test's verdict
+(default configuration; wrong-observation / bad-triangle ratios measured: can 0 / 0, mug
+0.0035 / 0.0007, bowl 0.81 / 1.0, bottle 0 / 0, remote 0 / 0, jar 0.0003 / 0.0004, knife
+0.24 / 0.64, camera 0.0020 / 0.0018). :func:`messy_open_model` and :func:`doubled` build
+such meshes for benchmarks. :func:`write_synthetic_obman` cycles through :data:`MODEL_NAMES`
+in table order, so a tree of at most 7 samples has no camera.
 
 Hands: the synthetic right MANO model posed with a random small ``pca_pose``
 (``flat_hand_mean=True``) and a random global rotation, its middle-finger MCP (joint 9)
@@ -42,10 +82,25 @@ import os
 import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from ._synthetic import random_rotation
+from ._synthetic import (
+    box,
+    cylinder,
+    doubled,
+    grid_box,
+    merge_positions,
+    orient_outward,
+    random_rotation,
+    reversed_polygon,
+    revolve,
+    rotation_about,
+    sphere,
+    torus,
+    triangulate,
+)
 from .obman import CAM_EXTR, CAM_EXTR4, OBMAN_INTRINSICS, STORED_SHAPENET_PREFIX, ObManConfig
 from .shapenet import OBMAN_SYNSETS, parse_obj
 
@@ -66,11 +121,18 @@ class SyntheticModel:
     name: str
     class_id: str
     model_id: str
-    n_vertices: int  # as parsed from the OBJ (= the pkl cache's, when written)
-    n_faces: int  # triangles
-    closed: bool
+    n_vertices: int  # as the reader loads it (the pkl cache when written, else the OBJ)
+    n_faces: int  # triangles as stored (twins included)
+    closed: bool  # closed once twins are reduced and flips undone (= reference_mesh closed)
     has_cache: bool
     expected_rejected: bool  # by the double-sided (non-watertight) test
+    #: "none", "outward_first", "outward_last", "mixed" (order random per triangle) or
+    #: "partial" (only some triangles doubled)
+    doubling: str = "none"
+    twin_faces: int = 0  # triangles that are the reversed twin copy of another
+    flipped_faces: int = 0  # single-sided triangles stored with the wrong winding
+    parts: int = 1  # loose parts (edge-connected components of reference_mesh)
+    reference_closed: bool = True  # reference_mesh is closed (the camera's: before damage)
 
     @property
     def model_key(self) -> str:
@@ -228,8 +290,12 @@ def _model_parts(name: str) -> list[_Part]:
                        hp, "first")
         return [sheet, handle]
     if name == "camera":
-        return _camera_parts(rng)
+        return _camera_parts(_camera_rng(0))
     raise KeyError(name)
+
+
+def _camera_rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng([int(seed), 0x5CA3])
 
 
 def _camera_parts(rng: np.random.Generator) -> list[_Part]:
@@ -265,16 +331,16 @@ def _camera_parts(rng: np.random.Generator) -> list[_Part]:
     add("controls", box((0.07, 0.03, 0.03)), None, (0.22, 0.315, 0.08))  # power lever
     for _ in range(40):  # back buttons, half sunk into the back
         r = float(rng.uniform(0.015, 0.03))
-        add("buttons", cylinder(r, 0.03, 16, bands=2), rz, on_face(2, -1, 0.04))
+        add("buttons", cylinder(r, 0.03, 16), rz, on_face(2, -1, 0.04))
     for _ in range(20):  # top buttons
         r = float(rng.uniform(0.012, 0.025))
-        add("buttons", cylinder(r, 0.03, 16, bands=2), None, on_face(1, 1, 0.04))
+        add("buttons", cylinder(r, 0.03, 16), None, on_face(1, 1, 0.04))
     for _ in range(40):  # screws on the bottom
         r = float(rng.uniform(0.006, 0.012))
         add("details", cylinder(r, 0.016, 8, bands=2), None, on_face(1, -1, 0.03))
     for _ in range(40):  # bumps anywhere on the body, some overlapping each other
         axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
-        add("details", sphere(float(rng.uniform(0.008, 0.03)), 12, 8), None,
+        add("details", sphere(float(rng.uniform(0.008, 0.03)), 12, 6), None,
             on_face(axis, sign, 0.03))
     for _ in range(40):  # small boxes (ports, grills, labels), randomly rotated
         axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
@@ -284,19 +350,23 @@ def _camera_parts(rng: np.random.Generator) -> list[_Part]:
         p.polys = orient_outward(p.vertices, p.polys)
 
     # ---- damage
+    # Two-sided parts, in random order until ~8,700 twin triangles (so ~29,000-31,000 faces
+    # are stored whatever the seed); the body first, as in most real files.
     n = len(parts)
-    kind = rng.choice(["none", "full", "partial"], size=n, p=[0.55, 0.33, 0.12])
-    kind[0] = "full"  # the body is stored two-sided, as in most real files
-    for k, p in enumerate(parts):
-        if kind[k] == "full":
-            p.set_doubling(str(rng.choice(["first", "last", "mixed"])), rng)
-        elif kind[k] == "partial":
-            p.set_doubling("partial", rng)
-        else:
+    twins = 0
+    single = []
+    for k in [0] + list(1 + rng.permutation(n - 1)):
+        p = parts[k]
+        if twins >= 8700:
             p.set_doubling("none")
-        if p.doubled.any():
-            p.twin_vertices = str(rng.choice(["same", "duplicate", "per_face"]))
-    single = [k for k in range(n) if kind[k] == "none"]
+            single.append(k)
+            continue
+        mode = "partial" if k and rng.random() < 0.25 else str(
+            rng.choice(["first", "last", "mixed"]))
+        p.set_doubling(mode, rng)
+        p.twin_vertices = str(rng.choice(["same", "duplicate", "per_face"]))
+        twins += sum(len(q) - 2 for q, d in zip(p.polys, p.doubled) if d)
+    single.sort()
     chosen = rng.choice(single, size=18, replace=False)
     for k in chosen[:8]:  # flipped faces
         p = parts[k]
@@ -317,17 +387,25 @@ def _camera_parts(rng: np.random.Generator) -> list[_Part]:
     return parts
 
 
-#: The models: name -> (synset name, pkl cache?, doubling, closed after twin reduction,
-#: reference closed, expected_rejected). Order = MODEL_NAMES (the camera, expensive, last).
+class _Spec(NamedTuple):
+    synset: str  # key of OBMAN_SYNSETS
+    cache: bool  # write ObMan's model_normalized.pkl
+    doubling: str  # SyntheticModel.doubling
+    closed: bool  # closed once twins are reduced and flips undone
+    reference_closed: bool  # reference_mesh is closed
+    expected_rejected: bool  # by the double-sided test (measured, see the module docstring)
+
+
+#: The models, in MODEL_NAMES order (the expensive camera last).
 _MODELS = {
-    "can": ("can", True, "outward_first", True, True, False),
-    "mug": ("mug", False, "outward_last", True, True, False),
-    "bowl": ("bowl", False, "none", False, False, True),
-    "bottle": ("bottle", False, "mixed", True, True, False),
-    "remote": ("remote", True, "none", True, True, False),
-    "jar": ("jar", False, "partial", True, True, False),
-    "knife": ("knife", False, "outward_first", False, False, True),
-    "camera": ("camera", False, "partial", False, True, False),
+    "can": _Spec("can", True, "outward_first", True, True, False),
+    "mug": _Spec("mug", False, "outward_last", True, True, False),
+    "bowl": _Spec("bowl", False, "none", False, False, True),
+    "bottle": _Spec("bottle", False, "mixed", True, True, False),
+    "remote": _Spec("remote", True, "none", True, True, False),
+    "jar": _Spec("jar", False, "partial", True, True, False),
+    "knife": _Spec("knife", False, "outward_first", False, False, True),
+    "camera": _Spec("camera", False, "partial", False, True, False),
 }
 MODEL_NAMES = tuple(_MODELS)
 
@@ -336,7 +414,7 @@ def model_names_closed() -> tuple[str, ...]:
     """Names of the models whose surface is closed once twins are reduced to their outward
     copy and flipped faces un-flipped (their :func:`reference_mesh` is exactly that
     surface: a closed, outward mesh)."""
-    return tuple(n for n, spec in _MODELS.items() if spec[3])
+    return tuple(n for n, spec in _MODELS.items() if spec.closed)
 
 
 def _model_id(name: str) -> str:
@@ -498,11 +576,13 @@ def messy_open_model(seed: int = 0, single_sided: bool = False
                      ) -> tuple[np.ndarray, np.ndarray]:
     """A camera-like messy ShapeNetCore.v2 model (the ``camera`` model for ``seed=0``).
 
-    ~200 loose closed parts (boxes, cylinders, spheres, tori of many sizes; most
+    196 loose closed parts (boxes, cylinders, spheres, tori of many sizes; most
     overlapping), about a third of them stored two-sided (outward copy first, last or
-    mixed; some twins on duplicated positions), 16 flipped triangles, 6 holes (one polygon
+    mixed, or only some polygons doubled; twins on the same, duplicated or per-face
+    positions), 2 flipped polygons in each of 8 single-sided parts, 6 holes (one polygon
     removed from each of 6 single-sided parts) and 4 non-manifold fins (a quad hinged on an
-    existing edge, which then has 3 faces): about 28,000-31,000 triangles as stored.
+    existing edge, which then has 3 faces): about 28,000-31,000 triangles as stored
+    (29,770 for ``seed=0``). Not rejected by the double-sided test for ``seed=0``.
 
     Parameters
     ----------
@@ -522,7 +602,7 @@ def messy_open_model(seed: int = 0, single_sided: bool = False
     if seed == 0:
         b = _built("camera")
     else:
-        b = _build_obj(_camera_parts(np.random.default_rng([seed, 0x5CA3])))
+        b = _build_obj(_camera_parts(_camera_rng(seed)))
     if single_sided:
         return b.ref_vertices.copy(), b.ref_faces.copy()
     return b.vertices.copy(), b.faces.copy()
@@ -560,16 +640,16 @@ def _write_models(shapenet_root: Path, names=None
     """Write the models; name -> (info, vertices, faces) as the reader will load them."""
     out = {}
     for name in names or MODEL_NAMES:
-        synset_name, cache, doubling, closed, ref_closed, rejected = _MODELS[name]
+        spec = _MODELS[name]
         b = _built(name)
-        class_id = OBMAN_SYNSETS[synset_name]
+        class_id = OBMAN_SYNSETS[spec.synset]
         mid = _model_id(name)
         folder = shapenet_root / class_id / mid / "models"
         folder.mkdir(parents=True, exist_ok=True)
         _atomic_write(folder / "model_normalized.obj", b.text.encode())
         _atomic_write(folder / "model_normalized.mtl", _MTL.encode())
         v, f = b.vertices, b.faces
-        if cache:
+        if spec.cache:
             v, f = merge_positions(v, f)
             v = v.astype(np.float32)
             blob = pickle.dumps({"vertices": v, "faces": f}, protocol=3)
@@ -579,10 +659,10 @@ def _write_models(shapenet_root: Path, names=None
             stale = folder / "model_normalized.pkl"
             if stale.exists():
                 stale.unlink()
-        m = SyntheticModel(name, class_id, mid, len(v), len(f), closed, cache, rejected,
-                           doubling=doubling, twin_faces=b.twin_faces,
-                           flipped_faces=b.flipped_faces, parts=b.parts,
-                           reference_closed=ref_closed)
+        m = SyntheticModel(name, class_id, mid, len(v), len(f), spec.closed, spec.cache,
+                           spec.expected_rejected, doubling=spec.doubling,
+                           twin_faces=b.twin_faces, flipped_faces=b.flipped_faces,
+                           parts=b.parts, reference_closed=spec.reference_closed)
         out[name] = (m, v, f)
     return out
 
@@ -714,12 +794,12 @@ def _hand_assets(mano_root: str):
 
 
 @functools.lru_cache(maxsize=16)
-def _object_sdf(key, v_bytes, f_bytes):
+def _object_sdf(name: str):
+    """Ground-truth SDF of a model for placement: its single-sided :func:`reference_mesh`
+    (a signing engine that is fooled by twin faces must not move the objects)."""
     from ..geometry.signed import MeshSDF
 
-    v = np.frombuffer(v_bytes, np.float64).reshape(-1, 3)
-    f = np.frombuffer(f_bytes, np.int64).reshape(-1, 3)
-    return MeshSDF(v, f, name=f"synthetic object {key}")
+    return MeshSDF(*reference_mesh(name), name=f"synthetic object {name} (reference)")
 
 
 def _place_object(hand_v, hand_sdf, obj_sdf, obj_v, s, R, p0, n, rng):
@@ -845,8 +925,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
         p0 = hand_j[[0, 5, 9, 13, 17]].mean(axis=0)
         n = rodrigues(grot) @ np.array([0.0, -1.0, 0.0])  # palm normal (back of hand is +y)
         hand_sdf = MeshSDF(hand_v, hand_faces, name="synthetic hand")
-        obj_sdf = _object_sdf(mname, np.ascontiguousarray(rest_v).tobytes(),
-                              np.ascontiguousarray(rest_f).tobytes())
+        obj_sdf = _object_sdf(mname)
         c, g = _place_object(hand_v, hand_sdf, obj_sdf, rest_v, s, R_o, p0, n, srng)
         A_cv = np.eye(4)
         A_cv[:3, :3] = s * R_o
@@ -947,5 +1026,6 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
     return result
 
 
-__all__ = ["write_synthetic_obman", "SyntheticObMan", "SyntheticSample", "SyntheticModel",
-           "MODEL_NAMES", "shapenet_obj_text", "meta_pickle_bytes"]
+__all__ = ["write_synthetic_obman", "write_shapenet_models", "SyntheticObMan", "SyntheticSample",
+           "SyntheticModel", "MODEL_NAMES", "model_names_closed", "shapenet_obj_text",
+           "reference_mesh", "messy_open_model", "doubled", "meta_pickle_bytes"]

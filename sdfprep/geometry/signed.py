@@ -157,7 +157,8 @@ class MeshSDF:
         if method == "patched_winding":
             self._patched = PatchedWinding.build(sv, sf)
             if self._patched is None:
-                log.debug("%s: holes are not simple loops; using fast_winding", name)
+                log.debug("%s: holes are not simple loops or their patches are coplanar with "
+                          "mesh faces; using fast_winding", name)
                 method = "fast_winding"
         self.method = method
         self._sign_vertices, self._sign_faces = sv, sf

@@ -215,7 +215,8 @@ class PatchedWinding:
 
     @classmethod
     def build(cls, vertices: np.ndarray, faces: np.ndarray):
-        """Patch the holes of a welded mesh; None when its boundary is not simple loops."""
+        """Patch the holes of a welded mesh; None when its boundary is not simple loops or a
+        patch lies in the plane of mesh faces (coincident faces miscount ray crossings)."""
         n = len(vertices)
         a = faces.reshape(-1)
         b = faces[:, [1, 2, 0]].reshape(-1)
@@ -273,7 +274,15 @@ class PatchedWinding:
             slices.append((row, row + len(loop)))
             row += len(loop)
             next_index += 1
-        return cls(np.vstack(new_vertices), np.vstack(new_faces), np.concatenate(tris),
+        closed_v, closed_f = np.vstack(new_vertices), np.vstack(new_faces)
+        # A patch in the plane of mesh faces (a flat sheet's own hole, a flat rim) makes the
+        # closed mesh hold coincident faces, which a ray reports once: crossings miscount.
+        from .mesh import _coplanar_part_faces
+
+        part = np.r_[np.zeros(len(faces), np.int64), np.ones(len(closed_f) - len(faces), np.int64)]
+        if _coplanar_part_faces(closed_v, closed_f, part) > 0:
+            return None
+        return cls(closed_v, closed_f, np.concatenate(tris),
                    np.asarray(centres), np.asarray(radii), np.asarray(areas),
                    np.asarray(slices, np.int64))
 
