@@ -1,22 +1,31 @@
 """Benchmark: core-seconds to sample and sign one hand-object sample (40,000 points).
 
-Run:  .venv/bin/python bench/bench_sample.py            (about 2-4 minutes)
+Run:  .venv/bin/python bench/bench_sample.py            (about 3-5 minutes)
       .venv/bin/python bench/bench_sample.py --quick    (smaller baseline subsets)
 
 Everything runs pinned to ONE thread and is timed with process CPU time (core-seconds), and
 every figure is printed as a ratio against baselines measured in the same run, because the
 machines are noisy and absolute times drift. Compared, for the same 40,000 points against a
-hand of 1,552 faces (MANO topology stand-in, closed) and objects of ~1k, ~10k and ~30k faces:
+hand of 1,552 faces (MANO topology stand-in, closed) and objects of ~1k, ~10k and ~30k faces
+(a closed two-part mug), the ~10k mug with 0.5 % of its faces removed (open), the ~10k mug
+stored twice like most ShapeNetCore.v2 models (every triangle with a reversed twin, mixed
+order, twins on duplicated positions: 20k faces as stored) and the synthetic tree's messy
+camera model (~29k faces as stored: 196 loose overlapping parts, a third of them two-sided,
+flipped faces, holes, non-manifold fins):
 
-* sdfprep ``sample_sdf``: point generation, exact distances, signs and nearest hand
-  triangle for both meshes (the double-sided test is timed separately, per new mesh); the
-  "(build)" column is the same with ``refine=False`` (float32 closest points, what a build
-  storing at 1 um uses);
+* sdfprep ``sample_sdf``: point generation, certified distances, signs (after reducing
+  twin faces) and nearest hand triangle for both meshes (the double-sided test is timed
+  separately, per new mesh);
 * floor: bare open3d ``RaycastingScene.compute_distance`` of the same points to both meshes
   (unsigned distance, no sign);
 * trimesh: ``trimesh.proximity.signed_distance`` of the same points to both meshes (a
-  straightforward pipeline). It is slow, so it runs on a subset of the points and is scaled
-  linearly to 40,000 (the subset size is printed).
+  straightforward pipeline; needs ``rtree``, in the dev extra). It is slow, so it runs on a
+  subset of the points and is scaled linearly to 40,000 (the subset size is printed). Its
+  signs are meaningless on two-sided meshes.
+
+Goals (issue 11): no row above 1.5 core-s per 40,000 points; the ~10k closed row no slower
+than before certified distances and twin reduction (``bench/bench_sample_ab.py`` compares
+with an older revision in the same run).
 """
 
 from __future__ import annotations
@@ -33,6 +42,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import sdfprep  # noqa: E402
+from sdfprep.datasets._synthetic import doubled  # noqa: E402
+from sdfprep.datasets.synthetic_obman import messy_open_model  # noqa: E402
 from sdfprep.mano.synthetic import synthetic_hand_mesh  # noqa: E402
 
 sdfprep.pin_threads(1)
@@ -92,6 +103,22 @@ def trimesh_pipeline(hv, hf, ov, of, points):
     return -trimesh.proximity.signed_distance(h, points), -trimesh.proximity.signed_distance(o, points)
 
 
+def bench_objects(palm):
+    """The benchmark's objects {name: (vertices (V, 3) metres, faces (F, 3))}, near the palm."""
+    at = palm + [0.0, 0.05, 0.0]
+    objects = {
+        "~1k faces": mug(64, 24, 16, at),
+        "~10k faces": mug(256, 96, 48, at),
+        "~30k faces": mug(512, 192, 72, at),
+    }
+    objects["~10k faces, open"] = open_variant(*objects["~10k faces"])
+    objects["~10k, doubled"] = doubled(*objects["~10k faces"], order="mixed", seed=0,
+                                       duplicate_vertices=True)
+    cv, cf = messy_open_model()
+    objects["~30k messy"] = (cv * 0.12 + at, cf)  # unit diagonal -> 12 cm
+    return objects
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="best of N for the fast methods")
@@ -102,18 +129,12 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     hv, hf = synthetic_hand_mesh("right")
-    palm = hv.mean(axis=0)
-    objects = {
-        "~1k faces": mug(64, 24, 16, palm + [0.0, 0.05, 0.0]),
-        "~10k faces": mug(256, 96, 48, palm + [0.0, 0.05, 0.0]),
-        "~30k faces": mug(512, 192, 72, palm + [0.0, 0.05, 0.0]),
-    }
-    objects["~10k faces, open"] = open_variant(*objects["~10k faces"])
+    objects = bench_objects(hv.mean(axis=0))
     subset = 2_000 if args.quick else 8_000
 
     print(f"sdfprep {sdfprep.__version__}, numpy {np.__version__}, 1 thread, process CPU time")
     print(f"hand: {len(hf)} faces (closed MANO-topology stand-in)\n")
-    header = (f"{'object':<18}{'faces':>7}{'method':>17}{'sdfprep s':>11}{'(build) s':>10}"
+    header = (f"{'object':<18}{'faces':>7}{'method':>17}{'sdfprep s':>11}"
               f"{'floor s':>9}{'trimesh s':>11}{'x floor':>9}{'trimesh/sdfprep':>17}"
               f"{'dbl-sided s':>13}")
     print(header)
@@ -122,9 +143,6 @@ def main(argv=None):
     for name, (ov, of) in objects.items():
         sdf_t, samples = cpu(lambda: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1),
                              args.repeat)
-        # the build path: float32 closest points (it stores at 1 um), no float64 refinement
-        build_t, _ = cpu(lambda: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1,
-                                                    refine=False), args.repeat)
         pts = samples.points
         floor_t, _ = cpu(lambda: floor_distance(hv, hf, ov, of, pts), args.repeat)
         sel = np.random.default_rng(1).choice(len(pts), subset, replace=False)
@@ -134,16 +152,21 @@ def main(argv=None):
         if not args.skip_double_sided:
             ds_t, _ = cpu(lambda: sdfprep.double_sided_test(ov, of), args.ds_repeat)
         method = samples.sign_method["object"]
-        rows.append((name, len(of), method, sdf_t, build_t, floor_t, tm_t, ds_t))
-        print(f"{name:<18}{len(of):>7}{method:>17}{sdf_t:>11.3f}{build_t:>10.3f}{floor_t:>9.3f}"
+        rows.append((name, len(of), method, sdf_t, floor_t, tm_t, ds_t))
+        print(f"{name:<18}{len(of):>7}{method:>17}{sdf_t:>11.3f}{floor_t:>9.3f}"
               f"{tm_t:>11.2f}{sdf_t / floor_t:>9.2f}{tm_t / sdf_t:>17.1f}{ds_t:>13.2f}")
         # sanity: trimesh's signs agree with ours away from the surface
         far = np.abs(samples.sdf_obj[sel]) > 1e-4
         agree = (np.sign(tm_o[far]) == np.sign(samples.sdf_obj[sel][far])).mean()
         if agree < 0.99:
             print(f"    note: trimesh sign agreement with sdfprep on this object: {agree:.4f}")
+        inside = (samples.sdf_obj[samples.source_mesh == 1] < 0).mean()
+        print(f"    object points inside the object: {100 * inside:.1f} %, exact winding "
+              f"evaluations: {samples.exact_winding_points}")
     hand_ds, _ = cpu(lambda: sdfprep.double_sided_test(hv, hf), args.ds_repeat) if not args.skip_double_sided else (float("nan"), None)
     print(f"\ndouble-sided test of the hand ({len(hf)} faces): {hand_ds:.2f} s")
+    worst = max(r[3] for r in rows)
+    print(f"slowest row: {worst:.3f} core-s per 40,000 points (goal <= 1.5)")
     print("goals: sdfprep <= 0.4 s at ~10k faces, >= 10x faster than trimesh, <= 4x the floor; "
           "double-sided <= 1.5 s per new mesh")
     return rows

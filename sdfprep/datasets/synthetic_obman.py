@@ -43,13 +43,13 @@ jar       03593526  2767    943     4      yes     no      body, lid, knob and a
 knife     03624134  1440    720     2      no      yes     thin curved blade SHEET stored
                                                            twice (both windings) dominating
                                                            a small closed doubled handle
-camera    02942699  29770   9452    196    no      no      messy open model: boxes,
+camera    02942699  29050   8733    196    no      no      messy open model: boxes,
                                                            cylinders, spheres, tori of many
                                                            sizes, mostly overlapping; a
                                                            third two-sided (first / last /
                                                            mixed / partial, twins on the
                                                            same, duplicated or per-face
-                                                           positions), 29 flipped
+                                                           positions), 24 flipped
                                                            triangles, 6 holes, 4 fins
                                                            (non-manifold edges)
 ========  ========  ======  ======  =====  ======  ======  ================================
@@ -58,7 +58,7 @@ faces: triangles as stored (twins included); closed: once twins are reduced to t
 copy and flips undone (:func:`model_names_closed`); reject: the double-sided test's verdict
 (default configuration; wrong-observation / bad-triangle ratios measured: can 0 / 0, mug
 0.0035 / 0.0007, bowl 0.81 / 1.0, bottle 0 / 0, remote 0 / 0, jar 0.0003 / 0.0004, knife
-0.24 / 0.64, camera 0.0020 / 0.0018). :func:`messy_open_model` and :func:`doubled` build
+0.24 / 0.64, camera 0.0005 / 0.0008). :func:`messy_open_model` and :func:`doubled` build
 such meshes for benchmarks. :func:`write_synthetic_obman` cycles through :data:`MODEL_NAMES`
 in table order, so a tree of at most 7 samples has no camera.
 
@@ -67,7 +67,8 @@ Hands: the synthetic right MANO model posed with a random small ``pca_pose``
 placed ``z`` in [0.5, 0.8] m in front of the camera (as ObMan centres SMPL+H joint 40),
 stored in the Blender frame (``diag(1, -1, -1)`` of the OpenCV frame) as float32.
 Objects are scaled to ``obj_scale`` m diagonal, randomly rotated and slid along the palm
-normal until the hand-object gap (signed distances both ways) is 0-3 mm.
+normal until the hand-object gap (signed distances both ways; the object's from its
+single-sided :func:`reference_mesh`) is 0-3 mm.
 
 Deterministic given the seed (same bytes of every meta pickle).
 """
@@ -102,7 +103,7 @@ from ._synthetic import (
     triangulate,
 )
 from .obman import CAM_EXTR, CAM_EXTR4, OBMAN_INTRINSICS, STORED_SHAPENET_PREFIX, ObManConfig
-from .shapenet import OBMAN_SYNSETS, parse_obj
+from .shapenet import OBMAN_SYNSETS
 
 logger = logging.getLogger(__name__)
 
@@ -187,7 +188,6 @@ class _Part:
     group: str  # o/g group (several consecutive parts may share one)
     vertices: np.ndarray  # (n, 3) float64, model units before normalisation
     polys: list  # outward polygons (tuples of local vertex indices)
-    closed: bool = True
     doubled: np.ndarray | None = None  # (P,) bool: polygon written twice (both windings)
     outward_first: np.ndarray | None = None  # (P,) bool: outward copy written before its twin
     twin_vertices: str = "same"  # twins use the same v lines | "duplicate" block | "per_face"
@@ -244,7 +244,7 @@ def _model_parts(name: str) -> list[_Part]:
         th = np.linspace(0.0, np.pi / 2, 9)  # 8 rings from the bottom pole to the rim
         prof = [(0.0, -1.0)] + [(float(np.sin(t)), float(-np.cos(t))) for t in th[1:]]
         v, p = revolve(prof, 32)  # open at the rim (y = 0): zero thickness
-        return [_Part("bowl", v, p, closed=False).set_doubling("none")]
+        return [_Part("bowl", v, p).set_doubling("none")]
     if name == "bottle":
         t = np.linspace(0.0, 1.0, 58)
         y = -0.5 + t
@@ -283,8 +283,7 @@ def _model_parts(name: str) -> list[_Part]:
         idx = np.arange(sheet_v.shape[0]).reshape(nx + 1, ny + 1)
         sheet_p = [(idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1])
                    for i in range(nx) for j in range(ny)]
-        sheet = _Part("blade", sheet_v, sheet_p, closed=False,
-                      twin_vertices="duplicate").set_doubling("first")
+        sheet = _Part("blade", sheet_v, sheet_p, twin_vertices="duplicate").set_doubling("first")
         hv, hp = cylinder(0.035, 0.4, 24, bands=4)
         handle = _part("handle", _placed(hv, rotation_about("z", -np.pi / 2), (0.3, 0.0, 0.0)),
                        hp, "first")
@@ -299,7 +298,7 @@ def _camera_rng(seed: int) -> np.random.Generator:
 
 
 def _camera_parts(rng: np.random.Generator) -> list[_Part]:
-    """~200 loose, overlapping closed parts (x right, y up, lens along +z), then damage:
+    """196 loose, overlapping closed parts (x right, y up, lens along +z), then damage:
     partial doubling, positions duplicated per token, flipped faces, holes, fins."""
     W, H, D = 1.0, 0.62, 0.36  # body
     parts: list[_Part] = []
@@ -460,12 +459,12 @@ def _build_obj(parts: list[_Part]) -> _Built:
     for part in parts:
         own = part.vertices if part.extra_vertices is None else np.concatenate(
             [part.vertices, part.extra_vertices])
-        vn = (own - centre) / diag
-        v_lines = _format_rows("v ", vn)
-        v_vals = np.array([[float(x) for x in ln.split()[1:]] for ln in v_lines])
-        vt_lines = _format_rows("vt ", 0.5 + vn[:, :2])
-        nrm = vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
-        vn_lines, vn_neg = _format_rows("vn ", nrm), _format_rows("vn ", -nrm)
+        pos = (own - centre) / diag
+        v_lines = _format_rows("v ", pos)
+        v_vals = np.array([[float(x) for x in ln.split()[1:]] for ln in v_lines])  # as parsed
+        vt_lines = _format_rows("vt ", 0.5 + pos[:, :2])
+        nrm = pos / np.maximum(np.linalg.norm(pos, axis=1, keepdims=True), 1e-12)
+        vn_lines, vn_neg = _format_rows("vn ", nrm), _format_rows("vn ", -nrm)  # twins: -n
 
         # face lines as (local polygon, twin?) in file order
         seq = []
@@ -582,7 +581,7 @@ def messy_open_model(seed: int = 0, single_sided: bool = False
     positions), 2 flipped polygons in each of 8 single-sided parts, 6 holes (one polygon
     removed from each of 6 single-sided parts) and 4 non-manifold fins (a quad hinged on an
     existing edge, which then has 3 faces): about 28,000-31,000 triangles as stored
-    (29,770 for ``seed=0``). Not rejected by the double-sided test for ``seed=0``.
+    (29,050 for ``seed=0``). Not rejected by the double-sided test for ``seed=0``.
 
     Parameters
     ----------
