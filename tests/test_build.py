@@ -81,9 +81,10 @@ def test_stored_sdf_against_exact_reference_in_wrist_frame(built):
         sq, _, _ = igl.point_mesh_squared_distance(pts[:, :3], v, f.astype(np.int64))
         w = igl.winding_number(v, f.astype(np.int64), pts[:, :3])
         ref = np.where(w > 0.5, -1.0, 1.0) * np.sqrt(sq)
-        # stored at 1 um precision: positions and values each rounded by <= 1e-6 m
+        # stored at 1 um: the value is rounded by <= 0.5 um and each coordinate by <= 0.5 um,
+        # which moves the SDF by <= sqrt(3) x 0.5 um (truncating instead of rounding fails)
         far = np.abs(ref) > 1e-5
-        assert np.max(np.abs(pts[far, col] - ref[far])) <= 3e-6
+        assert np.max(np.abs(pts[far, col] - ref[far])) <= 0.5e-6 + np.sqrt(3) * 0.5e-6 + 1e-9
     # blocks: the exact own-mesh sign decides pos/neg (1 um rounding may store +-0)
     assert (blocks["hand_pos"]["points"][:, 3] >= 0).all()
     assert (blocks["hand_neg"]["points"][:, 3] <= 0).all()

@@ -19,10 +19,10 @@ from sdfprep.build.config import BuildConfig
 from sdfprep.build.runner import run_build
 from sdfprep.datasets.dexycb import DexYCBReader, count_filters
 from sdfprep.datasets.obman import ObManReader
-from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+from sdfprep.datasets.synthetic_obman import reference_mesh, write_synthetic_obman
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import open_shard, read_sample_points
-from sdfprep.stats import check_output
+from sdfprep.stats import check_output, compute_stats
 
 from .dexycb_fixtures import dexycb_small, small_reader  # noqa: F401  (fixture)
 from .pipeline_fixtures import kill_after_first_shard
@@ -50,17 +50,35 @@ def stored_points(out, shard, row):
     return np.vstack([b["points"] for b in blocks.values()]).astype(np.float64), meta
 
 
-def assert_exact(sample, pts):
-    """Stored sdf_hand / sdf_obj equal libigl's exact SDF of the posed meshes (wrist frame)."""
+#: Stored-value bound at the default 1 um precision: the value is rounded to 1 um (0.5 um)
+#: and the position too (each coordinate by 0.5 um, moving the SDF by <= sqrt(3) x 0.5 um).
+STORED_SDF_BOUND = 0.5e-6 + np.sqrt(3) * 0.5e-6 + 1e-9
+
+
+def assert_exact(sample, pts, object_reference=None):
+    """Stored sdf_hand / sdf_obj equal libigl's exact SDF of the posed meshes (wrist frame).
+
+    Distances are to the meshes as given (for ObMan the file's triangle soup, twins and all);
+    signs of the object come from ``object_reference`` (rest-frame single-sided ground truth
+    (V, F), posed here with the sample's object transform) when given: a two-sided soup has
+    winding number 0 everywhere, so its own winding number cannot judge a sign.
+    """
     wrist = sample.hand_joints[0]
-    for col, v, f in ((3, sample.hand_vertices - wrist, sample.hand_faces),
-                      (4, sample.object_vertices - wrist, sample.object_faces)):
+    T = np.asarray(sample.object_transform, np.float64)
+    for col, v, f, ref_mesh in ((3, sample.hand_vertices - wrist, sample.hand_faces, None),
+                                (4, sample.object_vertices - wrist, sample.object_faces,
+                                 object_reference)):
         f = np.asarray(f, np.int64)
         sq, _, _ = igl.point_mesh_squared_distance(pts[:, :3], v, f)
-        w = igl.winding_number(v, f, pts[:, :3])
+        if ref_mesh is None:
+            w = igl.winding_number(v, f, pts[:, :3])
+        else:
+            rv = ref_mesh[0] @ T[:3, :3].T + T[:3, 3] - wrist
+            w = igl.winding_number(rv, np.asarray(ref_mesh[1], np.int64), pts[:, :3])
         ref = np.where(w > 0.5, -1.0, 1.0) * np.sqrt(sq)
         far = np.abs(ref) > 1e-5
-        assert np.max(np.abs(pts[far, col] - ref[far])) <= 3e-6  # 1 um storage precision
+        assert np.max(np.abs(np.abs(pts[:, col]) - np.sqrt(sq))) <= STORED_SDF_BOUND
+        assert np.max(np.abs(pts[far, col] - ref[far])) <= STORED_SDF_BOUND
         assert ((pts[far, col] < 0) == (ref[far] < 0)).mean() >= 0.9999
 
 
@@ -103,8 +121,36 @@ def test_obman_stored_sdfs_exact_and_wrist_frame(obman_build):
         sample = reader.load(sid, with_image=False)
         np.testing.assert_allclose(meta["wrist_cam"], sample.hand_joints[0])
         np.testing.assert_allclose(meta["joints_wrist"][0], 0.0, atol=1e-7)
-        assert_exact(sample, pts)
-    assert {"can", "mug", "bottle", "remote"} <= seen
+        # the rest mesh the reader loaded, posed by the stored transform, is the posed object
+        T = np.asarray(sample.object_transform, np.float64)
+        np.testing.assert_allclose(sample.object_rest_vertices @ T[:3, :3].T + T[:3, 3],
+                                   sample.object_vertices, atol=1e-12)
+        assert_exact(sample, pts, object_reference=reference_mesh(truth.model))
+    assert {"can", "mug", "bottle", "remote", "jar", "camera"} <= seen
+
+
+def test_obman_every_kept_object_has_an_inside(obman_build):
+    """Most models are stored two-sided (winding number 0 as stored): every kept sample still
+    has object points inside the object, and the manifest/stats say what twin reduction did."""
+    syn, reader, cfg, report, out = obman_build
+    m = manifest(out)["samples"]
+    two_sided = 0
+    for sid, status, shard, row, twins, frac in zip(m["id"], m["status"], m["shard"], m["row"],
+                                                     m["twins_object"], m["inside_fraction"]):
+        if status != "kept":
+            continue
+        with open_shard(Path(out) / f"shards/shard-{shard:05d}.h5") as f:
+            blocks = read_sample_points(f, row)
+        assert len(blocks["obj_neg"]["points"]) > 0.1 * 20_000, sid
+        assert (blocks["obj_neg"]["points"][:, 4] <= 0).all()
+        assert frac[1] > 0.1
+        two_sided += twins[1] > 0
+    models = {t.model for t in syn.samples.values()}
+    expected = sum(1 for t in syn.samples.values()
+                   if not t.expected_rejected and syn.models[t.model].doubling != "none")
+    assert two_sided == expected >= 5 and "camera" in models
+    stats = compute_stats(out)
+    assert stats["twins"]["samples_with_two_sided_objects"] == expected
 
 
 def test_obman_scale_factor_definition(obman_build):
