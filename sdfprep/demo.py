@@ -4,9 +4,13 @@ Needs no dataset and no MANO download. It writes, under ``out_dir``:
 
 * ``data/``: a synthetic ObMan tree laid out exactly like the real release
   (``obman/train/{rgb,rgb_hand,rgb_obj,segm,depth,meta}``), ShapeNet-like models
-  (``shapenet/<synset>/<model>/models/model_normalized.obj``: closed, multi-part with
-  overlapping parts, one open zero-thickness bowl that the double-sided test rejects, one with
-  more than 32,767 vertices) and the MANO-structured stand-in (``mano/MANO_RIGHT.pkl``);
+  (``shapenet/<synset>/<model>/models/model_normalized.obj``, as messy as ShapeNetCore.v2:
+  most stored two-sided (every triangle with a reversed twin, in various orders, on shared
+  or duplicated positions), flipped faces, loose overlapping parts, a doubled knife sheet and
+  an open zero-thickness bowl that the double-sided test rejects, one model with more than
+  32,767 vertices and a messy open 29k-face camera; see
+  :mod:`sdfprep.datasets.synthetic_obman`) and the MANO-structured stand-in
+  (``mano/MANO_RIGHT.pkl``). The statistics show the twin faces found and turned outwards;
 * ``build/``: the output of ``build-obman`` on it (shards, manifest, scale factors).
 
 It is the same code path as a real build: only the input tree is synthetic.

@@ -17,7 +17,7 @@ import pytest
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.datasets.synthetic_obman import SyntheticObMan, write_synthetic_obman
 
-#: Samples in the shared tree: two rounds of the five synthetic models.
+#: Samples in the shared tree: every synthetic model once (the messy camera last), then two more.
 N_SAMPLES = 10
 
 
