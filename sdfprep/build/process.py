@@ -117,9 +117,7 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
                                      seconds=time.perf_counter() - t0)
     seed = sample_seed(config.seed, sample.dataset, sample.split, sample.sample_id)
     s = sample_sdf(hand_v, sample.hand_faces, obj_v, sample.object_faces, seed=seed,
-                   config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj,
-                   # float64 refinement is below the stored resolution unless lossless
-                   refine=config.precision == "float32")
+                   config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj)
 
     # A kept mesh always has an inside. A soup whose winding number vanishes (a model stored
     # twice that twin reduction could not orient, a sheet that closes nothing) would otherwise

@@ -215,8 +215,10 @@ class TriangleScene:
     def distance(
         self, points: np.ndarray, threads: int | None = None, refine: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Exact unsigned distance from each point to the mesh.
+        """Unsigned distance from each point to the mesh, by open3d's float32 search.
 
+        Not used for signed distances (see :class:`CertifiedDistance`: the float32 search
+        can return a triangle that is not the nearest on slivers); kept for comparisons.
         With ``refine`` (default) the closest point on the BVH's closest triangle is recomputed
         in float64; without, the BVH's float32 closest point is used (error ~1e-7 of the
         mesh's size, since the BVH works in a centred frame), which saves ~15 % of a query.

@@ -258,8 +258,8 @@ def sample_sdf(hand_vertices, hand_faces, object_vertices, object_faces, seed: i
     hand_sdf, object_sdf : MeshSDF, optional
         Already-built query structures for the same meshes (skips rebuilding them).
     refine : bool
-        Recompute closest points in float64 (default). False keeps the float32 BVH result
-        (error ~1e-7 of the scene size), enough when storing at 1 um precision.
+        No effect since engine version 2 (distances are always the certified float64 ones,
+        :class:`~sdfprep.geometry.distance.CertifiedDistance`); kept so old calls still run.
 
     Returns
     -------
