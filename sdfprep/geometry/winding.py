@@ -91,11 +91,14 @@ def fast_winding_numbers(
         :data:`~sdfprep.tolerances.FAST_WINDING_EXACT_MARGIN` of the inside threshold.
     """
     pcu = require("point_cloud_utils")
+    # Centred on the mesh: the approximation's tree is 2.3x slower on a mesh 0.6 m from the
+    # origin (a camera frame) than on the same mesh centred (measured; values identical).
+    centre = 0.5 * (np.min(vertices, axis=0) + np.max(vertices, axis=0))
     w = np.asarray(
         pcu.triangle_soup_fast_winding_number(
-            np.ascontiguousarray(vertices, np.float64),
+            np.ascontiguousarray(vertices - centre, np.float64),
             np.ascontiguousarray(faces, np.int64),
-            np.ascontiguousarray(points, np.float64),
+            np.ascontiguousarray(points - centre, np.float64),
         ),
         np.float64,
     ).reshape(-1)
@@ -149,6 +152,17 @@ def ray_winding_numbers(
     if not 1 <= n_rays <= len(RAY_DIRECTIONS) or n_rays % 2 == 0:
         raise ValueError(f"n_rays must be odd and <= {len(RAY_DIRECTIONS)}, got {n_rays}")
     points = np.asarray(points, np.float64)
+    # A closed surface winds 0 times around every point outside its bounding box (it lies
+    # inside the box, so a ray leaving the box away from it crosses nothing): no rays there.
+    # About half of a sample's points lie outside each mesh's box.
+    lo, hi = scene.vertices.min(axis=0), scene.vertices.max(axis=0)
+    in_box = np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))
+    result = np.zeros(len(points), np.int64)
+    if len(in_box) == 0:
+        return result
+    if len(in_box) < len(points):
+        result[in_box] = ray_winding_numbers(scene, face_normals, points[in_box], n_rays, threads)
+        return result
 
     def cast(k: int, pts: np.ndarray) -> np.ndarray:
         d = RAY_DIRECTIONS[k]
@@ -170,6 +184,22 @@ def ray_winding_numbers(
         allc = np.vstack([counts[:, undecided]] + rest)
         result[undecided] = np.median(allc, axis=0).astype(np.int64)
     return result
+
+
+def _patch_lies_on_mesh(vertices: np.ndarray, faces: np.ndarray, patch_tris: np.ndarray) -> bool:
+    """Whether any patch triangle overlaps the mesh's own surface (a flat sheet's patch lies on
+    the sheet): the closed mesh would then hold coincident faces, which a ray reports once,
+    so crossings would miscount. Tested at 7 points inside each patch triangle (centroid and
+    points towards each corner and edge), against the mesh with a float64 search."""
+    from .distance import CertifiedDistance
+
+    bary = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4], [2, 2, 1], [1, 2, 2],
+                     [2, 1, 2]], np.float64)
+    bary /= bary.sum(axis=1, keepdims=True)
+    probes = np.einsum("kj,tjd->tkd", bary, patch_tris).reshape(-1, 3)
+    size = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    d, _, _ = CertifiedDistance(vertices, faces).query(probes)
+    return bool((d <= 1e-9 * size).any())
 
 
 class PatchedWinding:
@@ -275,14 +305,10 @@ class PatchedWinding:
             row += len(loop)
             next_index += 1
         closed_v, closed_f = np.vstack(new_vertices), np.vstack(new_faces)
-        # A patch in the plane of mesh faces (a flat sheet's own hole, a flat rim) makes the
-        # closed mesh hold coincident faces, which a ray reports once: crossings miscount.
-        from .mesh import _coplanar_part_faces
-
-        part = np.r_[np.zeros(len(faces), np.int64), np.ones(len(closed_f) - len(faces), np.int64)]
-        if _coplanar_part_faces(closed_v, closed_f, part) > 0:
+        patch_tris = np.concatenate(tris)
+        if _patch_lies_on_mesh(vertices, faces, patch_tris):
             return None
-        return cls(closed_v, closed_f, np.concatenate(tris),
+        return cls(closed_v, closed_f, patch_tris,
                    np.asarray(centres), np.asarray(radii), np.asarray(areas),
                    np.asarray(slices, np.int64))
 
