@@ -11,7 +11,8 @@ hand of 1,552 faces (MANO topology stand-in, closed) and objects of ~1k, ~10k an
 stored twice like most ShapeNetCore.v2 models (every triangle with a reversed twin, mixed
 order, twins on duplicated positions: 20k faces as stored) and the synthetic tree's messy
 camera model (~29k faces as stored: 196 loose overlapping parts, a third of them two-sided,
-flipped faces, holes, non-manifold fins):
+flipped faces, holes, non-manifold fins), and a ~30k-face open bowl with a non-manifold fin
+(thousands of points whose winding number is near 0.5 and needs an exact value):
 
 * sdfprep ``sample_sdf``: point generation, certified distances, signs (after reducing
   twin faces) and nearest hand triangle for both meshes (the double-sided test is timed
@@ -116,7 +117,22 @@ def bench_objects(palm):
                                        duplicate_vertices=True)
     cv, cf = messy_open_model()
     objects["~30k messy"] = (cv * 0.12 + at, cf)  # unit diagonal -> 12 cm
+    objects["~30k bowl + fin"] = open_bowl_with_fin(at)
     return objects
+
+
+def open_bowl_with_fin(centre):
+    """A ~30k-face open spherical bowl with one non-manifold fin: signed by winding numbers,
+    with thousands of points near 0.5 (the rim's spanning surface) that need exact values:
+    the case that took 30+ s with the O(points x faces) exact pass."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=6, radius=0.06)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    f = f[v[f].mean(axis=1)[:, 2] < -0.27 * 0.06]  # the lower ~37 %: an open bowl
+    fin = np.array([[f[0, 0], f[0, 1], len(v)]])  # a third face on an existing edge
+    v = np.vstack([v, v[f[0, 0]] + [0.0, 0.0, 0.02]])
+    return v + centre, np.vstack([f, fin])
 
 
 def main(argv=None):
