@@ -29,7 +29,7 @@ CHILD = textwrap.dedent("""
     import json, resource, sys, time
     sys.path.insert(0, {root!r})
     from sdfprep.build.config import BuildConfig
-    from sdfprep.build.runner import run_build
+    from sdfprep.build.run import run_build
     {reader_code}
     t = time.perf_counter()
     r = run_build(reader, BuildConfig(shard_size={shard}, {extra}), {out!r}, workers={workers})
@@ -73,13 +73,13 @@ def main(argv=None):
     try:
         extra = ""
         if args.dataset == "obman":
-            from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+            from sdfprep.synthetic.obman import write_synthetic_obman
 
             syn = write_synthetic_obman(tmp / "data", n_samples=args.samples, seed=1)
             code = OBMAN_READER.format(obman=str(syn.obman_root), shapenet=str(syn.shapenet_root),
                                        mano=str(syn.mano_root))
         else:
-            from sdfprep.datasets.synthetic_dexycb import write_synthetic_dexycb
+            from sdfprep.synthetic.dexycb import write_synthetic_dexycb
 
             syn = write_synthetic_dexycb(tmp / "data", frames_per_sequence=2, seed=1,
                                          subjects=2, sequences=10)

@@ -31,7 +31,7 @@ CHILD = textwrap.dedent("""
     import json, logging, sys, time
     sys.path.insert(0, {root!r})
     from sdfprep.build.config import BuildConfig
-    from sdfprep.build.runner import run_build
+    from sdfprep.build.run import run_build
     from sdfprep.datasets.obman import ObManConfig, ObManReader
     if __name__ == "__main__":
         reader = ObManReader(ObManConfig({obman!r}, {shapenet!r}, {mano!r}, "train"))
@@ -44,12 +44,12 @@ CHILD = textwrap.dedent("""
                                    dashboard_address=":0", silence_logs=logging.ERROR)
             from distributed import Client
             with Client(cluster, set_as_default=False) as client:  # imports, like a fork
-                client.run(lambda: __import__("sdfprep.build.runner") and
+                client.run(lambda: __import__("sdfprep.build.run") and
                            __import__("open3d") and __import__("embreex"))
             startup = time.perf_counter() - t
             kw = dict(scheduler=cluster.scheduler_address)
         else:
-            from sdfprep.build.executors import LocalPool
+            from sdfprep.build.scheduling import LocalPool
             pool = LocalPool({workers})  # W pinned processes (also for W = 1)
             kw = dict(executor=pool)
         t = time.perf_counter()
@@ -82,7 +82,7 @@ def main(argv=None):
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
     args = ap.parse_args(argv)
 
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+    from sdfprep.synthetic.obman import write_synthetic_obman
 
     tmp = Path(tempfile.mkdtemp(prefix="sdfprep-bench-cluster-"))
     try:

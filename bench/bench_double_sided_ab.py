@@ -30,10 +30,10 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
 import sdfprep  # noqa: E402
-from bench_sample import mug, open_variant  # noqa: E402
+
+from _common import mug, open_variant  # noqa: E402
 
 sdfprep.pin_threads(1)
 

@@ -20,8 +20,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_read import synthetic_build, tile_shard  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _common import synthetic_build, tile_shard  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -35,48 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def synthetic_build(tmp: Path) -> Path:
-    from sdfprep.build.config import BuildConfig
-    from sdfprep.demo import build_synthetic_obman
-    from sdfprep.geometry.double_sided import DoubleSidedConfig
-
-    return build_synthetic_obman(tmp, 6, BuildConfig(
-        shard_size=8, double_sided=DoubleSidedConfig(views=20, resolution=100)))[1]
-
-
-def tile_shard(src_path: Path, dst_path: Path, n: int) -> None:
-    """A shard of ``n`` samples: the source's samples repeated, stored exactly as the
-    source stores them (format 2: chunk-aligned blocks, filters and chunks copied)."""
-    with h5py.File(src_path, "r") as src, h5py.File(dst_path, "w") as dst:
-        m = int(src.attrs["n_samples"])
-        chunk = int(src.attrs["point_chunk_rows"])
-        rep = np.arange(n) % m
-        dst.attrs.update(dict(src.attrs))
-        dst.attrs["n_samples"] = n
-        ranges = src["block_rows"][()]
-        first = ranges[:, 0, 0]
-        end = -(-ranges[:, 3, 1] // chunk) * chunk  # every block is padded to whole chunks
-        sizes = end - first
-        starts = np.concatenate([[0], np.cumsum(sizes[rep])])
-        dst.create_dataset("block_rows", data=ranges[rep] - first[rep, None, None]
-                           + starts[:-1, None, None])
-        for name in ("points", "point_labels", "hand_triangle"):
-            d = src[name]
-            data = d[()]
-            parts = [data[first[r]:end[r]] for r in rep]
-            dst.create_dataset(name, data=np.concatenate(parts), **_filters(d))
-        dst.attrs["n_points"] = int(starts[-1])
-        g = dst.create_group("samples")
-        for name in src["samples"]:
-            g.create_dataset(name, data=src["samples"][name][()][rep])
-        for name in ("images", "meta_json"):
-            o = src[f"{name}_offsets"][()]
-            b = src[name][()]
-            parts = [b[o[r]:o[r + 1]] for r in rep]
-            lens = np.array([len(p) for p in parts], np.int64)
-            dst.create_dataset(name, data=np.concatenate(parts))
-            dst.create_dataset(f"{name}_offsets", data=np.concatenate([[0], np.cumsum(lens)]))
+from _common import synthetic_build, tile_shard  # noqa: E402
 
 
 def format1_shard(tiled: Path, dst_path: Path) -> None:
@@ -99,19 +58,6 @@ def format1_shard(tiled: Path, dst_path: Path) -> None:
                            chunks=(256, 5), scaleoffset=6)
         dst.create_dataset("point_labels", data=np.concatenate(labs), chunks=(256, 3),
                            compression="gzip", compression_opts=4, shuffle=True)
-
-
-def _filters(ds):
-    kw = {"chunks": ds.chunks}
-    if ds.compression:
-        kw["compression"] = ds.compression
-        if ds.compression_opts is not None:
-            kw["compression_opts"] = ds.compression_opts
-    if ds.shuffle:
-        kw["shuffle"] = True
-    if ds.scaleoffset is not None:
-        kw["scaleoffset"] = ds.scaleoffset
-    return kw
 
 
 def _time_windows(P, L, order, window_starts, k: int) -> float:

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -43,42 +42,13 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import sdfprep  # noqa: E402
-from sdfprep.datasets._synthetic import doubled  # noqa: E402
-from sdfprep.datasets.synthetic_obman import messy_open_model  # noqa: E402
-from sdfprep.mano.synthetic import synthetic_hand_mesh  # noqa: E402
+from sdfprep.synthetic.mano import synthetic_hand_mesh  # noqa: E402
+from sdfprep.synthetic.obman import messy_open_model  # noqa: E402
+from sdfprep.synthetic.shapes import doubled  # noqa: E402
+
+from _common import cpu, mug, open_variant  # noqa: E402
 
 sdfprep.pin_threads(1)
-
-
-def mug(body_sections: int, major: int, minor: int, centre):
-    """A closed two-part object (cylinder + torus handle piercing it), ~hand-object size."""
-    import trimesh
-
-    body = trimesh.creation.cylinder(radius=0.035, height=0.09, sections=body_sections)
-    handle = trimesh.creation.torus(major_radius=0.025, minor_radius=0.007,
-                                    major_sections=major, minor_sections=minor)
-    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-    handle.apply_translation([0.04, 0.0, 0.0])
-    v = np.vstack([body.vertices, handle.vertices]) + centre
-    f = np.vstack([body.faces, handle.faces + len(body.vertices)])
-    return v, f
-
-
-def open_variant(v, f, fraction=0.005, seed=0):
-    """The same object with a few faces removed: open, signed by winding numbers."""
-    g = np.random.default_rng(seed)
-    keep = g.random(len(f)) > fraction
-    return v, f[keep]
-
-
-def cpu(fn, repeat):
-    best = np.inf
-    out = None
-    for _ in range(repeat):
-        t = time.process_time()
-        out = fn()
-        best = min(best, time.process_time() - t)
-    return best, out
 
 
 def floor_distance(hv, hf, ov, of, points):

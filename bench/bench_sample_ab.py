@@ -4,11 +4,12 @@ Run:  .venv/bin/python bench/bench_sample_ab.py --against REV [--repeat 5]
 
 ``REV`` is checked out into a temporary git worktree; a small timing script then runs
 ``sample_sdf`` (40,000 points, one thread, process CPU time) on the benchmark's hand and
-closed mugs (~1k, ~10k, ~30k faces, ``bench/bench_sample.py``) once in a process importing
-the old tree and once in a process importing this one, alternately, ``--repeat`` times. The
-meshes are built by this checkout's bench code and handed to both as ``.npz``, so both sign
-the same triangles. Prints every time and the median ratio new / old: on a noisy machine the
-ratio of alternating runs is the figure to trust. The first call in each process (imports,
+closed mugs (~1k, ~10k, ~30k faces, ``mug`` of ``bench/_common.py``, as in
+``bench/bench_sample.py``) once in a process importing the old tree and once in a process
+importing this one, alternately, ``--repeat`` times. The meshes are built by this
+checkout's bench code and handed to both as ``.npz``, so both sign the same triangles.
+Prints every time and the median ratio new / old: on a noisy machine the ratio of
+alternating runs is the figure to trust. The first call in each process (imports,
 first-use costs) is not timed.
 """
 
@@ -26,7 +27,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
 TIMER = r"""
 import json, os, sys, time
@@ -53,9 +53,9 @@ def main(argv=None) -> int:
     ap.add_argument("--against", required=True, help="git revision to compare with")
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args(argv)
-    from bench_sample import mug
+    from _common import mug
 
-    from sdfprep.mano.synthetic import synthetic_hand_mesh
+    from sdfprep.synthetic.mano import synthetic_hand_mesh
 
     hv, hf = synthetic_hand_mesh("right")
     at = hv.mean(axis=0) + [0.0, 0.05, 0.0]

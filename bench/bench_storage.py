@@ -20,10 +20,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def main(argv=None) -> int:
     from sdfprep.build.config import PRECISIONS, BuildConfig
-    from sdfprep.build.runner import run_build
+    from sdfprep.build.run import run_build
     from sdfprep.datasets.obman import ObManReader
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
+    from sdfprep.synthetic.obman import write_synthetic_obman
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=8)

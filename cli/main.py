@@ -16,6 +16,7 @@ import click
 
 import sdfprep
 from sdfprep.errors import SdfprepError
+from sdfprep.tolerances import CONTACT_THRESHOLD_M
 
 log = logging.getLogger("sdfprep.cli")
 
@@ -124,7 +125,14 @@ class _Progress:
 
 
 def build_options(fn):
-    """Options shared by every build command (the storage and engine settings)."""
+    """Options shared by every build command (the storage and engine settings).
+
+    Defaults come from the config dataclasses (:class:`~sdfprep.build.config.BuildConfig`,
+    :class:`~sdfprep.geometry.double_sided.DoubleSidedConfig`), the one place they are set.
+    """
+    from sdfprep.build.config import COMPRESSIONS, PRECISIONS, BuildConfig
+
+    d = BuildConfig()
     opts = [
         click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
                      help="Output directory (shards, manifest, scale factors). Required "
@@ -133,24 +141,29 @@ def build_options(fn):
                      help="Worker processes, one native thread each."),
         click.option("--limit", type=int, default=None,
                      help="Only the first N samples of the split (default: all)."),
-        click.option("--seed", type=int, default=0, show_default=True,
+        click.option("--seed", type=int, default=d.seed, show_default=True,
                      help="Base seed; each sample's points are seeded from it and its id."),
-        click.option("--shard-size", type=int, default=256, show_default=True,
+        click.option("--shard-size", type=int, default=d.shard_size, show_default=True,
                      help="Input samples per shard file (the unit of resume)."),
-        click.option("--compression", type=click.Choice(["gzip", "lzf", "none"]),
-                     default="gzip", show_default=True, help="HDF5 filter of the point arrays."),
-        click.option("--precision", type=click.Choice(["1um", "float32", "float16"]),
-                     default="1um", show_default=True,
+        click.option("--compression", type=click.Choice(COMPRESSIONS),
+                     default=d.compression, show_default=True,
+                     help="HDF5 filter of the point arrays."),
+        click.option("--precision", type=click.Choice(PRECISIONS),
+                     default=d.precision, show_default=True,
                      help="Points and SDFs: float32 rounded to 1 um (scale-offset filter), "
                           "lossless float32, or float16 (~0.1 mm)."),
         click.option("--no-images", is_flag=True,
                      help="Do not embed the images in the shards."),
         click.option("--keep-double-sided", is_flag=True,
                      help="Keep samples that fail the double-sided test (still recorded)."),
-        click.option("--double-sided-views", type=int, default=100, show_default=True,
-                     help="Views of the double-sided test (Fibonacci sphere)."),
-        click.option("--double-sided-resolution", type=int, default=400, show_default=True,
-                     help="Rays per view side of the double-sided test."),
+        click.option("--double-sided-views", type=int, default=d.double_sided.views,
+                     show_default=True, help="Views of the double-sided test (Fibonacci sphere)."),
+        click.option("--double-sided-resolution", type=int, default=d.double_sided.resolution,
+                     show_default=True, help="Rays per view side of the double-sided test."),
+        click.option("--min-inside-fraction", type=float, default=d.min_inside_fraction,
+                     show_default=True,
+                     help="Reject a sample when fewer than this fraction of the points drawn "
+                          "near a mesh's surface are inside it (no mesh without an inside)."),
         click.option("--overwrite", is_flag=True,
                      help="Replace an output built with a different configuration."),
         click.option("--no-verify", is_flag=True,
@@ -179,13 +192,14 @@ def _build_config(kw: dict, **extra):
         seed=kw["seed"], shard_size=kw["shard_size"], compression=kw["compression"],
         precision=kw["precision"], embed_images=not kw["no_images"],
         reject_double_sided=not kw["keep_double_sided"],
+        min_inside_fraction=kw["min_inside_fraction"],
         double_sided=DoubleSidedConfig(views=kw["double_sided_views"],
                                        resolution=kw["double_sided_resolution"]),
         **extra)
 
 
 def _run(reader, config, kw: dict, reader_options: dict):
-    from sdfprep.build.runner import run_build
+    from sdfprep.build.run import run_build
 
     if not kw["out_dir"]:
         raise click.UsageError("--out is required")
@@ -246,8 +260,8 @@ def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
               help="DexYCB folder ($DEX_YCB_DIR: subject folders, calibration/, models/).")
 @click.option("--mano-root", required=True, type=click.Path(exists=True),
               help="Folder with MANO_RIGHT.pkl and MANO_LEFT.pkl.")
-@click.option("--split", "setup", type=click.Choice(["S0", "S1", "S2", "S3", "s0", "s1", "s2",
-                                                    "s3"]), default="S0", show_default=True,
+@click.option("--split", "setup", type=click.Choice(["S0", "S1", "S2", "S3"], case_sensitive=False),
+              default="S0", show_default=True,
               help="Official setup: S0 = all subjects/cameras/sequences (the paper's), S1 "
                    "unseen subjects, S2 unseen views, S3 unseen grasped objects.")
 @click.option("--subset", type=click.Choice(["train", "val", "test"]), default="train",
@@ -258,7 +272,8 @@ def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
               show_default=True,
               help="mesh: python-fcl mesh-to-mesh distance (the paper's definition); vertex: "
                    "KD-tree vertex-to-vertex distance (what the released id lists used).")
-@click.option("--contact-threshold-mm", type=float, default=5.0, show_default=True,
+@click.option("--contact-threshold-mm", type=float, default=CONTACT_THRESHOLD_M * 1e3,
+              show_default=True,
               help="Keep a frame when hand and object are at most this far apart.")
 @click.option("--dry-run", is_flag=True,
               help="Only list the split and print the count after each filter (no sampling).")

@@ -9,7 +9,7 @@ Needs no dataset and no MANO download. It writes, under ``out_dir``:
   or duplicated positions), flipped faces, loose overlapping parts, a doubled knife sheet and
   an open zero-thickness bowl that the double-sided test rejects, one model with more than
   32,767 vertices and a messy open 29k-face camera; see
-  :mod:`sdfprep.datasets.synthetic_obman`) and the MANO-structured stand-in
+  :mod:`sdfprep.synthetic.obman`) and the MANO-structured stand-in
   (``mano/MANO_RIGHT.pkl``). The statistics show the twin faces found and turned outwards;
 * ``build/``: the output of ``build-obman`` on it (shards, manifest, scale factors).
 
@@ -23,10 +23,10 @@ import os
 from pathlib import Path
 
 from .build.config import BuildConfig
-from .build.runner import run_build
+from .build.run import run_build
 from .datasets.obman import ObManReader
-from .datasets.synthetic_obman import write_synthetic_obman
 from .stats import compute_stats
+from .synthetic.obman import write_synthetic_obman
 
 log = logging.getLogger(__name__)
 

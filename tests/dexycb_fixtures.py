@@ -15,7 +15,7 @@ from __future__ import annotations
 import pytest
 
 from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader
-from sdfprep.datasets.synthetic_dexycb import write_synthetic_dexycb
+from sdfprep.synthetic.dexycb import write_synthetic_dexycb
 
 
 @pytest.fixture(scope="session")

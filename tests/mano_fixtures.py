@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sdfprep.mano import load_mano
-from sdfprep.mano.synthetic import write_synthetic_mano
+from sdfprep.synthetic.mano import write_synthetic_mano
 
 #: Globals the real MANO_RIGHT.pkl / MANO_LEFT.pkl reference (datasets.md, section 3.1).
 REAL_PICKLE_GLOBALS = {

@@ -57,7 +57,7 @@ class ToyReader:
     def _hand(self):
         if "hand" not in self._cache:
             from sdfprep.mano import close_wrist, hand_part_labels, model_from_dict
-            from sdfprep.mano.synthetic import make_synthetic_mano
+            from sdfprep.synthetic.mano import make_synthetic_mano
 
             model = model_from_dict(make_synthetic_mano("right"), source="<syn>", side="right")
             self._cache["hand"] = (model, close_wrist(model.faces), hand_part_labels(model))

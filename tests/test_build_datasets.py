@@ -16,15 +16,15 @@ import numpy as np
 import pytest
 
 from sdfprep.build.config import BuildConfig
-from sdfprep.build.runner import run_build
+from sdfprep.build.run import run_build
 from sdfprep.datasets.dexycb import DexYCBReader, count_filters
 from sdfprep.datasets.obman import ObManReader
-from sdfprep.datasets.synthetic_obman import reference_mesh, write_synthetic_obman
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
+from sdfprep.synthetic.obman import reference_mesh, write_synthetic_obman
 
-from .dexycb_fixtures import dexycb_small, small_reader  # noqa: F401  (fixture)
+from .dexycb_fixtures import small_reader
 from .pipeline_fixtures import kill_after_first_shard
 
 igl = pytest.importorskip("igl", reason="libigl is the exact reference: pip install -e '.[dev]'")
@@ -172,7 +172,7 @@ def test_obman_killed_build_resumes_identical(obman_build, tmp_path):
     script = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT)!r})
         from sdfprep.build.config import BuildConfig
-        from sdfprep.build.runner import run_build
+        from sdfprep.build.run import run_build
         from sdfprep.datasets.obman import ObManConfig, ObManReader
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         reader = ObManReader(ObManConfig({str(syn.obman_root)!r}, {str(syn.shapenet_root)!r},
@@ -199,7 +199,7 @@ class EveryFifthReader(DexYCBReader):
 
 
 @pytest.fixture(scope="module")
-def dexycb_build(dexycb_small, tmp_path_factory):  # noqa: F811
+def dexycb_build(dexycb_small, tmp_path_factory):
     out = tmp_path_factory.mktemp("dexycb_e2e") / "out"
     reader = EveryFifthReader(small_reader(dexycb_small, subset="train").config)
     ids = reader.sample_ids()

@@ -27,7 +27,7 @@ def test_demo_end_to_end(tmp_path, capsys):
 
 def test_build_obman_cli_exit_code_on_failures(tmp_path, capsys):
     """A corrupt meta pickle: the build finishes the rest and exits 1 naming the failure."""
-    from sdfprep.datasets.synthetic_obman import write_synthetic_obman
+    from sdfprep.synthetic.obman import write_synthetic_obman
 
     syn = write_synthetic_obman(tmp_path / "data", n_samples=4, with_images=False,
                                 models=("can", "remote"))

@@ -2,7 +2,7 @@
 
 The cluster runs with ``distributed.scheduler.allowed-failures = 0`` so that a worker death
 surfaces at once as ``KilledWorker`` and sdfprep's own retry policy is what is tested (see
-``sdfprep/build/executors.py``).
+``sdfprep/build/scheduling.py``).
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ import pytest
 from click.testing import CliRunner
 
 from sdfprep.build.config import BuildConfig
-from sdfprep.build.executors import make_executor
-from sdfprep.build.runner import run_build
+from sdfprep.build.scheduling import make_executor
+from sdfprep.build.run import run_build
 from sdfprep.datasets.obman import ObManReader
-from sdfprep.datasets.synthetic_obman import write_synthetic_obman
 from sdfprep.errors import ConfigError, MissingDependencyError
+from sdfprep.synthetic.obman import write_synthetic_obman
 
 from .pipeline_fixtures import ToyReader
 from .test_faults import CFG, FAST, N, assert_accounted, content_hashes, killing_reader
@@ -148,7 +148,7 @@ def test_dask_driver_killed_and_rerun(cluster, toy_reference, tmp_path):
         import sys; sys.path.insert(0, {str(ROOT)!r})
         from tests.pipeline_fixtures import ToyReader
         from sdfprep.build.config import BuildConfig
-        from sdfprep.build.runner import run_build
+        from sdfprep.build.run import run_build
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         run_build(ToyReader(n={N}), BuildConfig(shard_size=2, double_sided=DoubleSidedConfig(
                   views=20, resolution=100)), {str(target)!r},
@@ -209,7 +209,7 @@ def test_local_build_never_imports_dask(tmp_path):
         import cli.main
         from tests.pipeline_fixtures import ToyReader
         from sdfprep.build.config import BuildConfig
-        from sdfprep.build.runner import run_build
+        from sdfprep.build.run import run_build
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         r = run_build(ToyReader(n=2), BuildConfig(shard_size=1, double_sided=DoubleSidedConfig(
                       views=20, resolution=100)), {str(tmp_path / "out")!r}, workers=2)

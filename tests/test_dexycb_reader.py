@@ -23,11 +23,11 @@ from sdfprep.datasets.dexycb import (
     count_filters,
     export_id_list,
 )
-from sdfprep.datasets.synthetic_dexycb import write_synthetic_dexycb
 from sdfprep.errors import ConfigError, DatasetError
 from sdfprep.mano import load_mano, mano_forward
+from sdfprep.synthetic.dexycb import write_synthetic_dexycb
 
-from .dexycb_fixtures import dexycb_small, small_reader  # noqa: F401  (fixtures)
+from .dexycb_fixtures import small_reader
 
 
 

@@ -15,8 +15,6 @@ from sdfprep.datasets import dexycb_splits as ds
 from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader
 from sdfprep.errors import ConfigError, DatasetError
 
-from .dexycb_fixtures import dexycb_full  # noqa: F401  (fixture)
-
 SUBJECTS = [
     "20200709-subject-01", "20200813-subject-02", "20200820-subject-03", "20200903-subject-04",
     "20200908-subject-05", "20200918-subject-06", "20200928-subject-07", "20201002-subject-08",
@@ -132,7 +130,7 @@ def test_bad_setup_and_subset():
 def test_strict_needs_official_layout(tmp_path, dexycb_full):
     with pytest.raises(DatasetError, match="root directory not found"):
         ds.enumerate_split(tmp_path / "nope", "s0", "train")
-    from sdfprep.datasets.synthetic_dexycb import write_synthetic_dexycb
+    from sdfprep.synthetic.dexycb import write_synthetic_dexycb
 
     tree = write_synthetic_dexycb(tmp_path / "partial", frames_per_sequence=1, subjects=1,
                                   sequences=7)

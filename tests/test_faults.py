@@ -19,14 +19,14 @@ from pathlib import Path
 
 import pytest
 
-from sdfprep.build import runner
+from sdfprep.build import shard_task as runner
 from sdfprep.build.config import BuildConfig
-from sdfprep.build.runner import run_build
+from sdfprep.build.run import run_build
 from sdfprep.datasets.obman import ObManReader
-from sdfprep.datasets.synthetic_obman import write_synthetic_obman
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import ShardWriter, open_shard
 from sdfprep.stats import check_output
+from sdfprep.synthetic.obman import write_synthetic_obman
 
 from .pipeline_fixtures import ToyReader
 

@@ -234,7 +234,7 @@ def test_bad_meshes_raise_mesh_error(vertices, faces, message):
 
 def _posed_stand_in_hand(curl: float):
     from sdfprep.mano import close_wrist, mano_forward, model_from_dict
-    from sdfprep.mano.synthetic import make_synthetic_mano
+    from sdfprep.synthetic.mano import make_synthetic_mano
 
     model = model_from_dict(make_synthetic_mano("right"), source="<syn>", side="right")
     pose = np.zeros(48)

@@ -218,13 +218,66 @@ def test_messy_mesh_is_signed_like_its_single_sided_reference():
 
 
 # ----------------------------------------------------------------- certified distances
+def exact_point_triangle_sq(p, a, b, c):
+    """Squared distance from p to triangle abc in exact rational arithmetic (floats are exact
+    rationals): Ericson's region tests, whose float evaluation is unreliable on needles."""
+    from fractions import Fraction as Q
+
+    p, a, b, c = ([Q(float(x)) for x in q] for q in (p, a, b, c))
+
+    def sub(x, y):
+        return [x[i] - y[i] for i in range(3)]
+
+    def dot(x, y):
+        return sum(x[i] * y[i] for i in range(3))
+
+    def at(o, d, t):
+        return [o[i] + t * d[i] for i in range(3)]
+
+    ab, ac, ap = sub(b, a), sub(c, a), sub(p, a)
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp, cp = sub(p, b), sub(p, c)
+    d3, d4, d5, d6 = dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    if d1 <= 0 and d2 <= 0:
+        q = a
+    elif d3 >= 0 and d4 <= d3:
+        q = b
+    elif d6 >= 0 and d5 <= d6:
+        q = c
+    elif vc <= 0 and d1 >= 0 and d3 <= 0:
+        q = at(a, ab, d1 / (d1 - d3))
+    elif vb <= 0 and d2 >= 0 and d6 <= 0:
+        q = at(a, ac, d2 / (d2 - d6))
+    elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        q = at(b, sub(c, b), (d4 - d3) / ((d4 - d3) + (d5 - d6)))
+    else:
+        den = va + vb + vc
+        q = [a[i] + ab[i] * vb / den + ac[i] * vc / den for i in range(3)]
+    d = sub(p, q)
+    return dot(d, d)
+
+
 def brute_force_distance(v, f, p):
-    """float64 distance to every triangle, minimum: the definition, no search structure."""
-    best = np.full(len(p), np.inf)
+    """Distance to every triangle, minimum: the definition, no search structure.
+
+    Every triangle in extended precision (np.longdouble); then, per point, the triangles
+    within 1e-3 of the minimum again in exact rational arithmetic: on needles of quality 1e-9
+    the closest-point formula loses ~1e-5 of the distance even in extended precision (found
+    by hypothesis)."""
+    wide = np.longdouble
+    vl, pl = np.asarray(v, wide), np.asarray(p, wide)
+    all_d = np.empty((len(p), len(f)), dtype=wide)
     for t in range(len(f)):
-        tri = np.broadcast_to(v[f[t]], (len(p), 3, 3))
-        best = np.minimum(best, np.linalg.norm(closest_point_on_triangles(p, tri) - p, axis=1))
-    return best
+        tri = np.broadcast_to(vl[f[t]], (len(p), 3, 3))
+        all_d[:, t] = np.sqrt(((closest_point_on_triangles(pl, tri) - pl) ** 2).sum(axis=1))
+    best = all_d.min(axis=1)
+    out = best.astype(np.float64)
+    for i in range(len(p)):
+        near = np.flatnonzero(all_d[i] <= best[i] * (1 + 1e-3) + 1e-12)
+        sq = min(exact_point_triangle_sq(p[i], *v[f[t]]) for t in near)
+        out[i] = np.sqrt(float(sq))
+    return out
 
 
 def sliver_mesh(g, n_tri: int, quality_exp: float):
@@ -252,7 +305,10 @@ def test_distances_on_slivers_are_exact(seed, quality_exp):
     got = np.abs(MeshSDF(v, f, method="exact_winding").query(p).distance)
     ref = brute_force_distance(v, f, p)
     sq, _, _ = igl.point_mesh_squared_distance(p, v, f.astype(np.int64))
-    bound = 1e-6 * ref + 1e-13
+    # 1e-6 of the distance, plus 1e-10 of the mesh size: float64 cannot place the plane of a
+    # needle of quality 1e-9 more precisely (a point 2.8e-6 from one was off by 3.6e-11, 1.8e-11
+    # of the size, in libigl and sdfprep alike, against exact rational arithmetic)
+    bound = 1e-6 * ref + 1e-10 * np.ptp(v)
     assert np.all(np.abs(got - ref) <= bound)
     assert np.all(np.abs(got - np.sqrt(sq)) <= bound)
 

@@ -1,6 +1,6 @@
 """MANO module: loading without chumpy, forward pass vs smplx, closing, labels, Procrustes.
 
-Everything runs on the synthetic stand-in of :mod:`sdfprep.mano.synthetic`, written to a
+Everything runs on the synthetic stand-in of :mod:`sdfprep.synthetic.mano`, written to a
 temporary folder (real MANO data is licensed and never used here).
 """
 
@@ -29,23 +29,14 @@ from sdfprep.mano import (
     recover_global_rotation,
     rodrigues,
 )
-from sdfprep.mano.synthetic import (
+from sdfprep.synthetic.mano import (
     make_synthetic_mano,
     synthetic_hand_mesh,
     synthetic_pickle_bytes,
     synthetic_shapedirs_stored,
 )
 
-from .mano_fixtures import (  # noqa: F401  (fixtures)
-    MIRROR,
-    REAL_PICKLE_GLOBALS,
-    clean_mano_dir,
-    left_model,
-    mano_dir,
-    models,
-    random_pose,
-    right_model,
-)
+from .mano_fixtures import MIRROR, REAL_PICKLE_GLOBALS, random_pose
 
 SIDES = ("right", "left")
 

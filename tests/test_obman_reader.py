@@ -15,19 +15,16 @@ from sdfprep import DoubleSidedConfig, double_sided_test, mesh_topology, signed_
 from sdfprep.datasets.base import HandObjectSample
 from sdfprep.datasets.obman import OBMAN_INTRINSICS, ObManConfig, ObManReader
 from sdfprep.datasets.shapenet import parse_obj, read_model_cache
-from sdfprep.datasets.synthetic_obman import MODEL_NAMES, reference_mesh, write_synthetic_obman
 from sdfprep.errors import ConfigError, DatasetError, MeshError
 from sdfprep.mano import load_mano, mano_forward
+from sdfprep.synthetic.obman import MODEL_NAMES, reference_mesh, write_synthetic_obman
 
-from .obman_fixtures import (  # noqa: F401  (fixtures)
+from .obman_fixtures import (
     N_SAMPLES,
     blender_to_cv,
     meta_path,
-    obman_reader,
-    obman_tree,
     read_meta_unsafe,
     sample_of_model,
-    tree_copy,
     write_meta,
 )
 

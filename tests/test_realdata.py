@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from sdfprep.build.config import BuildConfig
-from sdfprep.build.runner import run_build
+from sdfprep.build.run import run_build
 from sdfprep.stats import check_output
 
 

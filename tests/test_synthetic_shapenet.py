@@ -17,7 +17,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from sdfprep.datasets.shapenet import parse_obj
-from sdfprep.datasets.synthetic_obman import (
+from sdfprep.synthetic.obman import (
     MODEL_NAMES,
     doubled,
     messy_open_model,

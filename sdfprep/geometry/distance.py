@@ -26,13 +26,13 @@ def closest_point_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarra
 
     Parameters
     ----------
-    points : (N, 3) float64
-    tri : (N, 3, 3) float64
+    points : (N, 3) float64 (or wider)
+    tri : (N, 3, 3) float64 (or wider)
         Triangle ``i``'s three corners, same frame and unit as ``points``.
 
     Returns
     -------
-    (N, 3) float64
+    (N, 3) float64, or the wider input type (``np.longdouble``)
         Closest points; degenerate triangles (zero area) are handled as segments/points.
 
     Notes
@@ -40,7 +40,10 @@ def closest_point_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarra
     Region classification by barycentric tests (Ericson, *Real-Time Collision Detection*,
     5.1.5), evaluated for all points at once with masks.
     """
-    p = np.asarray(points, np.float64)
+    # float64, or wider when given wider (tests use np.longdouble for reference values)
+    dt = np.result_type(np.asarray(points).dtype, np.asarray(tri).dtype, np.float64)
+    p = np.asarray(points, dt)
+    tri = np.asarray(tri, dt)
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     ab, ac, ap = b - a, c - a, p - a
     d1 = np.einsum("ij,ij->i", ab, ap)

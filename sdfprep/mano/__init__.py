@@ -9,7 +9,7 @@ pca_to_axisang(model, pca_pose, *, flat_hand_mean)
 recover_global_rotation(model, verts, hand_pose, betas=None, *, pose_format="pca",
                         flat_hand_mean=True)
 find_boundary_loops(faces), close_wrist(faces, vertices=None), hand_part_labels(model)
-synthetic stand-in: see :mod:`sdfprep.mano.synthetic`
+synthetic stand-in (tests, demo): see :mod:`sdfprep.synthetic.mano`
 
 Units are metres and radians everywhere; see docs/mano.md for conventions.
 """

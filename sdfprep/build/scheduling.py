@@ -1,7 +1,9 @@
-"""Where shard tasks run: the local process pool (default) or an existing Dask cluster.
+"""Where shard tasks run, and the one loop that drives them.
 
-Both are ``concurrent.futures.Executor`` objects, so :func:`~sdfprep.build.runner.run_build`
-drives them with one loop. Each adds what the loop needs to survive lost workers:
+This process (:class:`InlineExecutor`, one worker), the local process pool
+(:class:`LocalPool`) or an existing Dask cluster (:class:`DaskExecutor`): all are
+``concurrent.futures.Executor`` objects, so :func:`run_shard_tasks` drives them with one loop.
+Each adds what the loop needs to survive lost workers:
 
 ``capacity()``
     How many shard tasks to keep in flight (2 x the worker threads), so the driver never
@@ -38,11 +40,13 @@ import sys
 import threading
 import time
 import uuid
+from collections import deque
 from pathlib import Path
 
 from .._optional import require
-from ..errors import ConfigError
+from ..errors import ConfigError, SdfprepError
 from ..threads import pin_threads
+from .shard_task import build_shard
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +56,29 @@ DEFAULT_WORKER_TIMEOUT = 600.0
 
 def _worker_init(threads: int) -> None:
     pin_threads(threads)
+
+
+class InlineExecutor(cf.Executor):
+    """Runs each task in this process when it is submitted (a build with one worker).
+
+    The task's result or exception is in the returned, already finished future; an interrupt
+    (``KeyboardInterrupt``) propagates at once. Nothing is pickled, so tests can patch
+    library functions for an in-process build.
+    """
+
+    shares_failures = False
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as exc:
+            fut.set_exception(exc)
+        return fut
+
+    def capacity(self) -> int:
+        """One task at a time."""
+        return 1
 
 
 class LocalPool(cf.Executor):
@@ -107,7 +134,7 @@ def _pin_threads_plugin():
             nthreads = getattr(worker.state, "nthreads", None) if hasattr(worker, "state") \
                 else getattr(worker, "nthreads", None)
             if nthreads and nthreads > 1:
-                logging.getLogger("sdfprep.build.executors").warning(
+                logging.getLogger("sdfprep.build.scheduling").warning(
                     "Dask worker %s runs %d threads; sdfprep expects --nthreads 1 (one "
                     "process per core)", getattr(worker, "address", "?"), nthreads)
 
@@ -257,8 +284,9 @@ def make_executor(scheduler: str | None = None, scheduler_file: str | None = Non
     Yields
     ------
     concurrent.futures.Executor
-        :class:`LocalPool` without a scheduler, else :class:`DaskExecutor`. Leaving the
-        context shuts the pool down, or closes the Dask client (never the cluster).
+        Without a scheduler, :class:`InlineExecutor` for ``workers <= 1`` and
+        :class:`LocalPool` otherwise; else :class:`DaskExecutor`. Leaving the context shuts
+        the pool down, or closes the Dask client (never the cluster).
 
     Raises
     ------
@@ -271,6 +299,9 @@ def make_executor(scheduler: str | None = None, scheduler_file: str | None = Non
     """
     if scheduler and scheduler_file:
         raise ConfigError("give either --scheduler or --scheduler-file, not both")
+    if not scheduler and not scheduler_file and workers <= 1:
+        yield InlineExecutor()
+        return
     if not scheduler and not scheduler_file:
         pool = LocalPool(workers)
         try:
@@ -303,3 +334,131 @@ def make_executor(scheduler: str | None = None, scheduler_file: str | None = Non
             ex.shutdown(wait=False, cancel_futures=True)
     finally:
         client.close()
+
+
+def run_shard_tasks(reader, config, chunks, todo, out, chash, executor, finished,
+                    retries) -> dict[int, str]:
+    """Shard tasks on an executor, bounded in flight; lost workers retried, then given up.
+
+    Returns ``{shard index: reason}`` of the shards that could not be built.
+
+    Blame: on Dask the scheduler says which task was on a worker that died, so that shard is
+    charged one attempt. On the local pool a dead process breaks every task in flight, so
+    those shards are only *suspects*: each is then run alone, and a pool that breaks with one
+    task in flight charges that task. A shard charged more than ``retries`` times is failed.
+    """
+    failed: dict[int, str] = {}
+    attempts = {k: 0 for k in todo}
+    suspects: set[int] = set()
+    queue = deque(todo)
+    in_flight: dict[cf.Future, int] = {}
+    shared = getattr(executor, "shares_failures", True)
+    capacity = getattr(executor, "capacity", None)
+    worker_timeout = getattr(executor, "worker_timeout", None)
+    no_workers_since = None
+
+    def charge(k, why):
+        attempts[k] += 1
+        if attempts[k] > retries:
+            failed[k] = f"shard failed: {why}; gave up after {attempts[k]} attempt(s)"
+            log.error("shard %d: %s", k, failed[k])
+        else:
+            log.warning("shard %d: %s; resubmitting (attempt %d of %d)", k, why,
+                        attempts[k] + 1, retries + 1)
+            queue.appendleft(k)
+
+    def submit(k):
+        try:
+            fut = executor.submit(build_shard, reader, config, k, chunks[k], out, chash)
+        except cf.process.BrokenProcessPool as exc:
+            return exc
+        except RuntimeError as exc:  # the executor (Dask client) is shut down
+            charge(k, f"cannot submit the task ({exc})")
+            return None
+        in_flight[fut] = k
+        return None
+
+    while queue or in_flight:
+        # submit: suspects of a broken pool alone, others up to the executor's capacity
+        broken_at_submit = None
+        while queue and broken_at_submit is None:
+            k = queue[0]
+            if shared and k in suspects:
+                if in_flight:
+                    break
+                queue.popleft()
+                broken_at_submit = submit(k)
+                break
+            if any(s in suspects for s in in_flight.values()):
+                break
+            limit = capacity() if capacity else 2
+            if len(in_flight) >= limit:
+                break
+            queue.popleft()
+            broken_at_submit = submit(k)
+        if broken_at_submit is not None:  # a pool already broken refuses new tasks
+            queue.appendleft(k)
+            if not hasattr(executor, "restart"):
+                for j in list(queue) + list(in_flight.values()):
+                    failed[j] = f"shard failed: worker process died ({broken_at_submit})"
+                return failed
+            executor.restart()
+            continue
+        if not in_flight:
+            continue
+        done, _ = cf.wait(in_flight, timeout=2.0, return_when=cf.FIRST_COMPLETED)
+        if not done:
+            if worker_timeout is not None and executor.n_workers() == 0:
+                no_workers_since = no_workers_since or time.monotonic()
+                if time.monotonic() - no_workers_since > worker_timeout:
+                    why = (f"shard failed: no Dask worker connected for {worker_timeout:.0f} s")
+                    log.error("%s; giving up %d shard(s)", why, len(queue) + len(in_flight))
+                    for fut, j in in_flight.items():
+                        fut.cancel()
+                        failed[j] = why
+                    for j in queue:
+                        failed[j] = why
+                    return failed
+            else:
+                no_workers_since = None
+            continue
+        no_workers_since = None
+        broken = None
+        for fut in done:
+            k = in_flight.pop(fut)
+            try:
+                finished(fut.result())
+                continue
+            except (Exception, cf.CancelledError) as exc:
+                error = exc
+                lost = worker_lost(exc)
+                if lost is None:
+                    if isinstance(exc, (OSError, SdfprepError)):  # e.g. the disk is full
+                        failed[k] = f"shard failed: {type(exc).__name__}: {exc}"
+                        log.error("shard %d failed: %s", k, exc)
+                        continue
+                    raise
+            if shared and isinstance(error, cf.process.BrokenProcessPool):
+                broken = broken or (lost, [])
+                broken[1].append(k)
+            else:
+                charge(k, lost)
+        if broken is not None:
+            # every other task in flight on a broken pool is lost too
+            lost, ks = broken
+            ks += list(in_flight.values())
+            in_flight.clear()
+            if len(ks) == 1:
+                charge(ks[0], lost)
+            else:
+                log.warning("a worker process died with %d shard(s) in flight; running each "
+                            "of them alone to find the culprit", len(ks))
+                suspects.update(ks)
+                for j in sorted(ks, reverse=True):
+                    queue.appendleft(j)
+            if not hasattr(executor, "restart"):
+                for j in list(queue):
+                    failed[j] = f"shard failed: {lost} (the executor cannot be restarted)"
+                return failed
+            executor.restart()
+    return failed

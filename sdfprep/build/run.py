@@ -1,4 +1,4 @@
-"""Running a build: shards as units of work, resume, manifest, scale factor.
+"""Running a build: which shards to build, on which executor, then the manifest and scale factor.
 
 Output directory::
 
@@ -23,10 +23,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import logging
-import os
-import secrets
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -34,17 +31,12 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from ..errors import ConfigError, SdfprepError
-from ..geometry.double_sided import DoubleSidedCache
-from ..shards import ShardWriter, file_sha256
+from ..errors import ConfigError
 from .config import FORMAT_VERSION, BuildConfig, config_hash
-from .executors import _worker_init  # noqa: F401  (kept importable from here)
-from .executors import DEFAULT_WORKER_TIMEOUT, make_executor, worker_lost
-from .process import SampleOutcome, process_sample
+from .scheduling import DEFAULT_WORKER_TIMEOUT, make_executor, run_shard_tasks
+from .shard_task import _valid_record, _write_json, shard_name
 
 log = logging.getLogger(__name__)
-
-_worker_caches: dict[str, DoubleSidedCache] = {}
 
 
 @dataclass
@@ -67,134 +59,8 @@ class BuildReport:
         return int(sum(self.rejected.values()))
 
 
-def shard_name(index: int) -> str:
-    return f"shard-{index:05d}"
-
-
 def _reason_key(reason: str) -> str:
     return reason.split(":", 1)[0] if reason else ""
-
-
-def _write_json(path: Path, payload) -> None:
-    # unique temporary name: several hosts may write the same shard's record (a rerun while
-    # workers of a killed driver finish their task); the last rename wins, whole
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}-{secrets.token_hex(4)}")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir: str,
-                chash: str, threads: int | None = 1) -> dict:
-    """Build one shard (runs in a worker process). Returns the shard's status record.
-
-    The file is written under a unique temporary name (``shard-XXXXX.h5.tmp-<pid>-<random>``,
-    itself staged by :class:`~sdfprep.shards.ShardWriter` as ``...tmp``), fsynced and renamed
-    to ``shard-XXXXX.h5``; then the record ``shard-XXXXX.json`` is written the same way. Two
-    writers of one shard (a task lost by the driver but still running on a cluster, and its
-    resubmission) never write to the same file.
-    """
-    out = Path(out_dir)
-    shard_path = out / "shards" / f"{shard_name(index)}.h5"
-    # Idempotent: a task run twice (a resubmission of a task the driver lost that finished
-    # after all, or Dask recomputing a result lost with its worker) returns the shard
-    # already published instead of writing it again.
-    done = _valid_record(out, index, ids, chash, verify=True)
-    if done is not None:
-        st = shard_path.stat()
-        log.info("shard %d is already built; returning its record", index)
-        return {**done, "_file_id": [st.st_dev, st.st_ino]}
-    cache_dir = str(out / "cache" / "double_sided")
-    cache = _worker_caches.get(cache_dir)
-    if cache is None:
-        cache = _worker_caches[cache_dir] = DoubleSidedCache(cache_dir, config.double_sided)
-    staging = shard_path.with_name(
-        f"{shard_path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    attrs = {"dataset": reader.dataset, "split": reader.split, "shard_index": index,
-             "config_json": json.dumps(config.to_dict(), sort_keys=True), "config_hash": chash}
-    writer = ShardWriter(staging, attrs, precision=config.precision,
-                         compression=config.compression,
-                         compression_level=config.compression_level)
-    entries = []
-    try:
-        for sid in ids:
-            t0 = time.perf_counter()
-            try:
-                # cheap dataset filters first (DexYCB: hand side, invalid frames)
-                why = reader.prefilter(sid) if hasattr(reader, "prefilter") else None
-                if why is not None:
-                    outcome = SampleOutcome(sid, "rejected", why)
-                else:
-                    sample = reader.load(sid, with_image=config.embed_images)
-                    outcome = process_sample(sample, config, cache, threads=threads)
-            except SdfprepError as exc:
-                outcome = SampleOutcome(sid, "failed", str(exc))
-            except Exception as exc:  # a bug or an unexpected input: record it, go on
-                log.debug("sample %s failed", sid, exc_info=True)
-                outcome = SampleOutcome(sid, "failed", f"{type(exc).__name__}: {exc}")
-            outcome.seconds = outcome.seconds or (time.perf_counter() - t0)
-            row = -1
-            if outcome.status == "kept":
-                try:
-                    row = writer.add(outcome)
-                except ValueError as exc:  # refused before anything was written (NaN, sizes)
-                    outcome = SampleOutcome(sid, "failed", f"not stored: {exc}",
-                                            seconds=outcome.seconds)
-            m = outcome.meta
-            entries.append({
-                "id": sid, "status": outcome.status, "reason": outcome.reason, "row": row,
-                "seconds": round(outcome.seconds, 4),
-                "inside_radius": m.get("inside_radius"), "mesh_radius": m.get("mesh_radius"),
-                "contact": m.get("contact"), "double_sided_object": m.get("double_sided_object"),
-                "twins_object": m.get("twins_object"), "inside_fraction": m.get("inside_fraction"),
-            })
-            if outcome.status == "failed":
-                log.warning("sample %s failed: %s", sid, outcome.reason)
-            elif outcome.status == "rejected":
-                log.debug("sample %s rejected: %s", sid, outcome.reason)
-        digest = writer.close()
-    except BaseException:
-        writer.abort()
-        raise
-    try:
-        os.replace(staging, shard_path)
-        st = shard_path.stat()
-    except BaseException:
-        staging.unlink(missing_ok=True)
-        raise
-    record = {"shard_index": index, "file": f"shards/{shard_name(index)}.h5", "sha256": digest,
-              "bytes": st.st_size, "config_hash": chash, "ids": list(ids),
-              "samples": entries, "sdfprep_version": __version__}
-    _write_json(out / "shards" / f"{shard_name(index)}.json", record)
-    # which file this record describes (not stored): the driver checks it is still the one
-    return {**record, "_file_id": [st.st_dev, st.st_ino]}
-
-
-def _valid_record(out: Path, index: int, ids: list[str], chash: str, verify: bool) -> dict | None:
-    rec_path = out / "shards" / f"{shard_name(index)}.json"
-    if not rec_path.exists():
-        return None
-    try:
-        rec = json.loads(rec_path.read_text())
-    except (OSError, ValueError):
-        log.warning("shard record %s is unreadable; rebuilding the shard", rec_path)
-        return None
-    if rec.get("config_hash") != chash or rec.get("ids") != list(ids):
-        return None
-    h5 = out / rec["file"]
-    try:
-        size = h5.stat().st_size
-    except OSError:
-        return None
-    if rec.get("bytes") is not None and size != rec["bytes"]:  # truncated: even unverified
-        log.warning("shard %s has %d bytes, its record says %d; rebuilding it", h5, size,
-                    rec["bytes"])
-        return None
-    if verify and file_sha256(h5) != rec.get("sha256"):
-        log.warning("shard %s does not match its recorded hash; rebuilding it", h5)
-        return None
-    return rec
 
 
 def _chunks(ids: list[str], size: int) -> list[list[str]]:
@@ -218,7 +84,8 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     config : BuildConfig
     out_dir : path
     workers : int
-        Worker processes (one native thread each); 1 runs in this process.
+        Worker processes (one native thread each); 1 runs the shards in this process
+        (:class:`~sdfprep.build.scheduling.InlineExecutor`).
     limit : int, optional
         Only the first ``limit`` ids of the split.
     overwrite : bool
@@ -229,7 +96,7 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         Called after each shard.
     executor : concurrent.futures.Executor, optional
         Run shard tasks on this executor instead of a local process pool (one from
-        :func:`~sdfprep.build.executors.make_executor`, or any ``Executor``: one without
+        :func:`~sdfprep.build.scheduling.make_executor`, or any ``Executor``: one without
         ``restart()`` cannot recover from ``BrokenProcessPool``).
     reader_options : dict, optional
         Reader settings that change the output (hashed with the build config; paths are not).
@@ -325,21 +192,15 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
 
     failed_shards: dict[int, str] = {}
     if todo:
-        if executor is None and workers <= 1 and not dask:
-            for k in todo:
-                try:
-                    finished(build_shard(reader, config, k, chunks[k], str(out), chash))
-                except (OSError, SdfprepError) as exc:  # e.g. the disk is full
-                    failed_shards[k] = f"shard failed: {type(exc).__name__}: {exc}"
-                    log.error("shard %d failed: %s", k, exc)
-        elif executor is not None:
-            failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash,
-                                          executor, finished, retries)
+        # one loop for every executor: in this process (workers <= 1), a local pool or Dask
+        if executor is not None:
+            failed_shards = run_shard_tasks(reader, config, chunks, todo, str(out), chash,
+                                            executor, finished, retries)
         else:
             with make_executor(scheduler, scheduler_file, workers,
                                worker_timeout=worker_timeout) as ex:
-                failed_shards = _run_parallel(reader, config, chunks, todo, str(out), chash,
-                                              ex, finished, retries)
+                failed_shards = run_shard_tasks(reader, config, chunks, todo, str(out), chash,
+                                                ex, finished, retries)
         _check_published(out, records, chunks, chash, failed_shards)
         # temporaries of tasks whose worker died (or was stopped with a broken pool)
         _remove_temporaries(out)
@@ -397,134 +258,6 @@ def _check_published(out: Path, records: dict, chunks, chash: str, failed: dict)
             failed[k] = ("shard failed: its file was replaced during the build by another "
                          "writer; rerun to rebuild it")
             log.error("shard %d: %s", k, failed[k])
-
-
-def _run_parallel(reader, config, chunks, todo, out, chash, executor, finished,
-                  retries) -> dict[int, str]:
-    """Shard tasks on an executor, bounded in flight; lost workers retried, then given up.
-
-    Returns ``{shard index: reason}`` of the shards that could not be built.
-
-    Blame: on Dask the scheduler says which task was on a worker that died, so that shard is
-    charged one attempt. On the local pool a dead process breaks every task in flight, so
-    those shards are only *suspects*: each is then run alone, and a pool that breaks with one
-    task in flight charges that task. A shard charged more than ``retries`` times is failed.
-    """
-    failed: dict[int, str] = {}
-    attempts = {k: 0 for k in todo}
-    suspects: set[int] = set()
-    queue = deque(todo)
-    in_flight: dict[cf.Future, int] = {}
-    shared = getattr(executor, "shares_failures", True)
-    capacity = getattr(executor, "capacity", None)
-    worker_timeout = getattr(executor, "worker_timeout", None)
-    no_workers_since = None
-
-    def charge(k, why):
-        attempts[k] += 1
-        if attempts[k] > retries:
-            failed[k] = f"shard failed: {why}; gave up after {attempts[k]} attempt(s)"
-            log.error("shard %d: %s", k, failed[k])
-        else:
-            log.warning("shard %d: %s; resubmitting (attempt %d of %d)", k, why,
-                        attempts[k] + 1, retries + 1)
-            queue.appendleft(k)
-
-    def submit(k):
-        try:
-            fut = executor.submit(build_shard, reader, config, k, chunks[k], out, chash)
-        except cf.process.BrokenProcessPool as exc:
-            return exc
-        except RuntimeError as exc:  # the executor (Dask client) is shut down
-            charge(k, f"cannot submit the task ({exc})")
-            return None
-        in_flight[fut] = k
-        return None
-
-    while queue or in_flight:
-        # submit: suspects of a broken pool alone, others up to the executor's capacity
-        broken_at_submit = None
-        while queue and broken_at_submit is None:
-            k = queue[0]
-            if shared and k in suspects:
-                if in_flight:
-                    break
-                queue.popleft()
-                broken_at_submit = submit(k)
-                break
-            if any(s in suspects for s in in_flight.values()):
-                break
-            limit = capacity() if capacity else 2
-            if len(in_flight) >= limit:
-                break
-            queue.popleft()
-            broken_at_submit = submit(k)
-        if broken_at_submit is not None:  # a pool already broken refuses new tasks
-            queue.appendleft(k)
-            if not hasattr(executor, "restart"):
-                for j in list(queue) + list(in_flight.values()):
-                    failed[j] = f"shard failed: worker process died ({broken_at_submit})"
-                return failed
-            executor.restart()
-            continue
-        if not in_flight:
-            continue
-        done, _ = cf.wait(in_flight, timeout=2.0, return_when=cf.FIRST_COMPLETED)
-        if not done:
-            if worker_timeout is not None and executor.n_workers() == 0:
-                no_workers_since = no_workers_since or time.monotonic()
-                if time.monotonic() - no_workers_since > worker_timeout:
-                    why = (f"shard failed: no Dask worker connected for {worker_timeout:.0f} s")
-                    log.error("%s; giving up %d shard(s)", why, len(queue) + len(in_flight))
-                    for fut, j in in_flight.items():
-                        fut.cancel()
-                        failed[j] = why
-                    for j in queue:
-                        failed[j] = why
-                    return failed
-            else:
-                no_workers_since = None
-            continue
-        no_workers_since = None
-        broken = None
-        for fut in done:
-            k = in_flight.pop(fut)
-            try:
-                finished(fut.result())
-                continue
-            except (Exception, cf.CancelledError) as exc:
-                error = exc
-                lost = worker_lost(exc)
-                if lost is None:
-                    if isinstance(exc, (OSError, SdfprepError)):  # e.g. the disk is full
-                        failed[k] = f"shard failed: {type(exc).__name__}: {exc}"
-                        log.error("shard %d failed: %s", k, exc)
-                        continue
-                    raise
-            if shared and isinstance(error, cf.process.BrokenProcessPool):
-                broken = broken or (lost, [])
-                broken[1].append(k)
-            else:
-                charge(k, lost)
-        if broken is not None:
-            # every other task in flight on a broken pool is lost too
-            lost, ks = broken
-            ks += list(in_flight.values())
-            in_flight.clear()
-            if len(ks) == 1:
-                charge(ks[0], lost)
-            else:
-                log.warning("a worker process died with %d shard(s) in flight; running each "
-                            "of them alone to find the culprit", len(ks))
-                suspects.update(ks)
-                for j in sorted(ks, reverse=True):
-                    queue.appendleft(j)
-            if not hasattr(executor, "restart"):
-                for j in list(queue):
-                    failed[j] = f"shard failed: {lost} (the executor cannot be restarted)"
-                return failed
-            executor.restart()
-    return failed
 
 
 def _count(records) -> dict:

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from .constants import (
+from ..mano.constants import (
     KINTREE_ROOT,
     NUM_FACES,
     NUM_JOINTS,
@@ -667,9 +667,9 @@ def write_synthetic_mano(folder, chumpy_format: bool = True) -> tuple[Path, Path
 
 @functools.lru_cache(maxsize=None)
 def _posed_mesh(side):
-    from .forward import mano_forward
-    from .model import model_from_dict
-    from .topology import close_wrist
+    from ..mano.forward import mano_forward
+    from ..mano.model import model_from_dict
+    from ..mano.topology import close_wrist
 
     model = model_from_dict(make_synthetic_mano(side), source=f"<synthetic {side}>", side=side)
     out = mano_forward(model, np.zeros(48), pose_format="axisang", flat_hand_mean=False)

@@ -1,4 +1,13 @@
-"""Helpers shared by the synthetic dataset generators (tests, demo, benchmarks)."""
+"""Mesh primitives and mesh helpers shared by the synthetic generators (tests, demo, benchmarks).
+
+* primitives (vertices (V, 3) float64 and outward polygons): :func:`revolve`,
+  :func:`cylinder`, :func:`sphere`, :func:`torus`, :func:`box`, :func:`grid_box`;
+* polygons: :func:`triangulate` (split as an OBJ reader does), :func:`reversed_polygon`,
+  :func:`signed_volume`, :func:`orient_outward`;
+* rotations: :func:`random_rotation`, :func:`rotation_about`;
+* messing up and cleaning up meshes like ShapeNet's: :func:`doubled` (every triangle
+  stored twice, the twin with the opposite winding), :func:`merge_positions`.
+"""
 
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """A synthetic, licence-free DexYCB tree with the official structure (tests, demos).
 
-:func:`write_synthetic_dexycb` writes what the toolkit and :class:`DexYCBReader` read:
+:func:`write_synthetic_dexycb` writes what the toolkit and
+:class:`~sdfprep.datasets.DexYCBReader` read:
 
 * the 10 real subject directories, each with 100 ``YYYYMMDD_HHMMSS`` sequence directories
   (fewer with ``subjects=`` / ``sequences=``, which breaks the official index on purpose);
@@ -15,7 +16,7 @@
 * ``models/<name>/textured_simple.obj`` + ``.mtl`` + ``texture_map.png``: convex prisms of a
   YCB object's rough size (boxes, 32-gon cylinders), metres, vertices duplicated along the
   texture seams (each cap and the side's first/last column) like the real files;
-* the synthetic MANO model in ``<root>/mano`` (:func:`sdfprep.mano.synthetic.write_synthetic_mano`).
+* the synthetic MANO model in ``<root>/mano`` (:func:`sdfprep.synthetic.mano.write_synthetic_mano`).
 
 Each frame has a ground-truth *kind*:
 
@@ -51,7 +52,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .dexycb_splits import SERIALS, SUBJECTS, YCB_CLASSES
+from ..datasets.dexycb_splits import SERIALS, SUBJECTS, YCB_CLASSES
 
 logger = logging.getLogger(__name__)
 
@@ -400,7 +401,7 @@ def write_synthetic_dexycb(root, frames_per_sequence: int = 2, seed: int = 0, *,
     import yaml
 
     from ..mano import load_mano, mano_forward
-    from ..mano.synthetic import write_synthetic_mano
+    from .mano import write_synthetic_mano
 
     if frames_per_sequence < 1 or extra_frames < 0:
         raise ValueError("frames_per_sequence must be >= 1 and extra_frames >= 0")

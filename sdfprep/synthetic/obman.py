@@ -2,7 +2,7 @@
 
 Used by the tests, the demo and benchmarks. :func:`write_synthetic_obman` writes::
 
-    <root>/mano/MANO_{RIGHT,LEFT}.pkl                   sdfprep.mano.synthetic (chumpy format)
+    <root>/mano/MANO_{RIGHT,LEFT}.pkl                   sdfprep.synthetic.mano (chumpy format)
     <root>/shapenet/<synset>/<model>/models/model_normalized.{obj,mtl}[,pkl]
     <root>/obman/<split>/{rgb,rgb_hand,rgb_obj}/<id>.jpg  256 x 256 JPEG
     <root>/obman/<split>/{segm,depth}/<id>.png          3-channel, cv2 channel order
@@ -87,7 +87,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._synthetic import (
+from .shapes import (
     box,
     cylinder,
     doubled,
@@ -102,8 +102,14 @@ from ._synthetic import (
     torus,
     triangulate,
 )
-from .obman import CAM_EXTR, CAM_EXTR4, OBMAN_INTRINSICS, STORED_SHAPENET_PREFIX, ObManConfig
-from .shapenet import OBMAN_SYNSETS
+from ..datasets.obman import (
+    CAM_EXTR,
+    CAM_EXTR4,
+    OBMAN_INTRINSICS,
+    STORED_SHAPENET_PREFIX,
+    ObManConfig,
+)
+from ..datasets.shapenet import OBMAN_SYNSETS
 
 logger = logging.getLogger(__name__)
 
@@ -874,7 +880,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     if mano_root is None:
-        from ..mano.synthetic import write_synthetic_mano
+        from .mano import write_synthetic_mano
 
         mano_root = root / "mano"
         if not (mano_root / "MANO_RIGHT.pkl").is_file():
