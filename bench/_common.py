@@ -83,7 +83,7 @@ def cpu(fn, repeat):
 def synthetic_build(tmp: Path) -> Path:
     """Build a 6-sample synthetic ObMan tree under ``tmp`` (shards of 8) and return the
     build's output folder."""
-    from sdfprep.build.config import BuildConfig
+    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 

@@ -28,8 +28,8 @@ sys.path.insert(0, str(ROOT))
 CHILD = textwrap.dedent("""
     import json, resource, sys, time
     sys.path.insert(0, {root!r})
-    from sdfprep.build.config import BuildConfig
-    from sdfprep.build.run import run_build
+    from sdfprep.pipeline.config import BuildConfig
+    from sdfprep.pipeline.run import run_build
     {reader_code}
     t = time.perf_counter()
     r = run_build(reader, BuildConfig(shard_size={shard}, {extra}), {out!r}, workers={workers})

@@ -30,8 +30,8 @@ sys.path.insert(0, str(ROOT))
 CHILD = textwrap.dedent("""
     import json, logging, sys, time
     sys.path.insert(0, {root!r})
-    from sdfprep.build.config import BuildConfig
-    from sdfprep.build.run import run_build
+    from sdfprep.pipeline.config import BuildConfig
+    from sdfprep.pipeline.run import run_build
     from sdfprep.datasets.obman import ObManConfig, ObManReader
     if __name__ == "__main__":
         reader = ObManReader(ObManConfig({obman!r}, {shapenet!r}, {mano!r}, "train"))
@@ -44,12 +44,12 @@ CHILD = textwrap.dedent("""
                                    dashboard_address=":0", silence_logs=logging.ERROR)
             from distributed import Client
             with Client(cluster, set_as_default=False) as client:  # imports, like a fork
-                client.run(lambda: __import__("sdfprep.build.run") and
+                client.run(lambda: __import__("sdfprep.pipeline.run") and
                            __import__("open3d") and __import__("embreex"))
             startup = time.perf_counter() - t
             kw = dict(scheduler=cluster.scheduler_address)
         else:
-            from sdfprep.build.scheduling import LocalPool
+            from sdfprep.pipeline.scheduling import LocalPool
             pool = LocalPool({workers})  # W pinned processes (also for W = 1)
             kw = dict(executor=pool)
         t = time.perf_counter()

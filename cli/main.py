@@ -127,10 +127,10 @@ class _Progress:
 def build_options(fn):
     """Options shared by every build command (the storage and engine settings).
 
-    Defaults come from the config dataclasses (:class:`~sdfprep.build.config.BuildConfig`,
+    Defaults come from the config dataclasses (:class:`~sdfprep.pipeline.config.BuildConfig`,
     :class:`~sdfprep.geometry.double_sided.DoubleSidedConfig`), the one place they are set.
     """
-    from sdfprep.build.config import COMPRESSIONS, PRECISIONS, BuildConfig
+    from sdfprep.pipeline.config import COMPRESSIONS, PRECISIONS, BuildConfig
 
     d = BuildConfig()
     opts = [
@@ -185,7 +185,7 @@ def build_options(fn):
 
 
 def _build_config(kw: dict, **extra):
-    from sdfprep.build.config import BuildConfig
+    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 
     return BuildConfig(
@@ -199,7 +199,7 @@ def _build_config(kw: dict, **extra):
 
 
 def _run(reader, config, kw: dict, reader_options: dict):
-    from sdfprep.build.run import run_build
+    from sdfprep.pipeline.run import run_build
 
     if not kw["out_dir"]:
         raise click.UsageError("--out is required")

@@ -22,8 +22,8 @@ import logging
 import os
 from pathlib import Path
 
-from .build.config import BuildConfig
-from .build.run import run_build
+from .pipeline.config import BuildConfig
+from .pipeline.run import run_build
 from .datasets.obman import ObManReader
 from .stats import compute_stats
 from .synthetic.obman import write_synthetic_obman

@@ -177,7 +177,7 @@ class ShardWriter:
         return n
 
     def add(self, outcome) -> int:
-        """Append one kept :class:`~sdfprep.build.sample.SampleOutcome`; returns its row."""
+        """Append one kept :class:`~sdfprep.pipeline.sample.SampleOutcome`; returns its row."""
         a, m = outcome.arrays, outcome.meta
         points = encode_points(a["points"], self.file["points"].dtype, self.quantum)
         tri = np.asarray(a["hand_triangle"], np.int16)

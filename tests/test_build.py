@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfprep.build.config import BuildConfig
-from sdfprep.build.run import run_build
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
 from sdfprep.errors import ConfigError, DatasetError
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import open_shard, read_sample_points
@@ -190,7 +190,7 @@ def test_changed_config_refuses_to_mix(built, tmp_path):
 def test_sample_the_writer_refuses_fails_alone(tmp_path, monkeypatch):
     """A kept sample with a NaN value is refused by the shard writer before anything is
     written: that sample is recorded as failed, the rest of its shard is stored."""
-    import sdfprep.build.shard_task as runner
+    import sdfprep.pipeline.shard_task as runner
 
     real = runner.process_sample
 
@@ -269,8 +269,8 @@ def test_killed_build_resumes_to_identical_output(built, tmp_path):
     script = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT)!r})
         from tests.pipeline_fixtures import ToyReader
-        from sdfprep.build.config import BuildConfig
-        from sdfprep.build.run import run_build
+        from sdfprep.pipeline.config import BuildConfig
+        from sdfprep.pipeline.run import run_build
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         run_build(ToyReader(n=9, broken=("00000006",), nan_ids=("00000012",)),
                   BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)),

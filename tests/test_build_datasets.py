@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfprep.build.config import BuildConfig
-from sdfprep.build.run import run_build
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
 from sdfprep.datasets.dexycb import DexYCBReader, count_filters
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.geometry.double_sided import DoubleSidedConfig
@@ -171,8 +171,8 @@ def test_obman_killed_build_resumes_identical(obman_build, tmp_path):
     target = tmp_path / "killed"
     script = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT)!r})
-        from sdfprep.build.config import BuildConfig
-        from sdfprep.build.run import run_build
+        from sdfprep.pipeline.config import BuildConfig
+        from sdfprep.pipeline.run import run_build
         from sdfprep.datasets.obman import ObManConfig, ObManReader
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         reader = ObManReader(ObManConfig({str(syn.obman_root)!r}, {str(syn.shapenet_root)!r},

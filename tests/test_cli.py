@@ -9,7 +9,7 @@ import pytest
 
 import trimesh
 
-from cli.main import main
+from sdfprep.cli.main import main
 
 from . import geometry_fixtures as fx
 

@@ -2,7 +2,7 @@
 
 The cluster runs with ``distributed.scheduler.allowed-failures = 0`` so that a worker death
 surfaces at once as ``KilledWorker`` and sdfprep's own retry policy is what is tested (see
-``sdfprep/build/scheduling.py``).
+``sdfprep/pipeline/scheduling.py``).
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from sdfprep.build.config import BuildConfig
-from sdfprep.build.scheduling import make_executor
-from sdfprep.build.run import run_build
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.scheduling import make_executor
+from sdfprep.pipeline.run import run_build
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.errors import ConfigError, MissingDependencyError
 from sdfprep.synthetic.obman import write_synthetic_obman
@@ -89,7 +89,7 @@ def test_dask_build_identical_to_local_pool(cluster, obman, tmp_path):
 
 
 def test_cli_scheduler_file(cluster, obman, tmp_path):
-    from cli.main import cli
+    from sdfprep.cli.main import cli
 
     syn, local = obman
     sched = tmp_path / "scheduler.json"
@@ -147,8 +147,8 @@ def test_dask_driver_killed_and_rerun(cluster, toy_reference, tmp_path):
     script = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT)!r})
         from tests.pipeline_fixtures import ToyReader
-        from sdfprep.build.config import BuildConfig
-        from sdfprep.build.run import run_build
+        from sdfprep.pipeline.config import BuildConfig
+        from sdfprep.pipeline.run import run_build
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         run_build(ToyReader(n={N}), BuildConfig(shard_size=2, double_sided=DoubleSidedConfig(
                   views=20, resolution=100)), {str(target)!r},
@@ -206,10 +206,10 @@ def test_scheduler_errors_are_typed(tmp_path, monkeypatch):
 def test_local_build_never_imports_dask(tmp_path):
     code = textwrap.dedent(f"""
         import sys; sys.path.insert(0, {str(ROOT)!r})
-        import cli.main
+        import sdfprep.cli.main
         from tests.pipeline_fixtures import ToyReader
-        from sdfprep.build.config import BuildConfig
-        from sdfprep.build.run import run_build
+        from sdfprep.pipeline.config import BuildConfig
+        from sdfprep.pipeline.run import run_build
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         r = run_build(ToyReader(n=2), BuildConfig(shard_size=1, double_sided=DoubleSidedConfig(
                       views=20, resolution=100)), {str(tmp_path / "out")!r}, workers=2)

@@ -19,7 +19,7 @@ KEYS4 = ("pos", "neg", "lab_pos", "lab_neg", "lab_pos_other", "lab_neg_other")
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    from sdfprep.build.config import BuildConfig
+    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from sdfprep.build import shard_task as runner
-from sdfprep.build.config import BuildConfig
-from sdfprep.build.run import run_build
+from sdfprep.pipeline import shard_task as runner
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import ShardWriter, open_shard

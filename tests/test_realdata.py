@@ -16,8 +16,8 @@ import os
 import numpy as np
 import pytest
 
-from sdfprep.build.config import BuildConfig
-from sdfprep.build.run import run_build
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
 from sdfprep.stats import check_output
 
 

@@ -33,7 +33,7 @@ def _rodrigues(v):
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
-    from sdfprep.build.config import BuildConfig
+    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
 

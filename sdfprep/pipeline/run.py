@@ -85,7 +85,7 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     out_dir : path
     workers : int
         Worker processes (one native thread each); 1 runs the shards in this process
-        (:class:`~sdfprep.build.scheduling.InlineExecutor`).
+        (:class:`~sdfprep.pipeline.scheduling.InlineExecutor`).
     limit : int, optional
         Only the first ``limit`` ids of the split.
     overwrite : bool
@@ -96,7 +96,7 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         Called after each shard.
     executor : concurrent.futures.Executor, optional
         Run shard tasks on this executor instead of a local process pool (one from
-        :func:`~sdfprep.build.scheduling.make_executor`, or any ``Executor``: one without
+        :func:`~sdfprep.pipeline.scheduling.make_executor`, or any ``Executor``: one without
         ``restart()`` cannot recover from ``BrokenProcessPool``).
     reader_options : dict, optional
         Reader settings that change the output (hashed with the build config; paths are not).

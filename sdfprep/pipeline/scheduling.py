@@ -134,7 +134,7 @@ def _pin_threads_plugin():
             nthreads = getattr(worker.state, "nthreads", None) if hasattr(worker, "state") \
                 else getattr(worker, "nthreads", None)
             if nthreads and nthreads > 1:
-                logging.getLogger("sdfprep.build.scheduling").warning(
+                logging.getLogger("sdfprep.pipeline.scheduling").warning(
                     "Dask worker %s runs %d threads; sdfprep expects --nthreads 1 (one "
                     "process per core)", getattr(worker, "address", "?"), nthreads)
 
