@@ -83,9 +83,9 @@ def cpu(fn, repeat):
 def synthetic_build(tmp: Path) -> Path:
     """Build a 6-sample synthetic ObMan tree under ``tmp`` (shards of 8) and return the
     build's output folder."""
-    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
+    from sdfprep.pipeline.config import BuildConfig
 
     return build_synthetic_obman(tmp, 6, BuildConfig(
         shard_size=8, double_sided=DoubleSidedConfig(views=20, resolution=100)))[1]

@@ -99,7 +99,8 @@ def main(argv=None):
                                    extra=extra)
         m = json.loads((tmp / "w2" / "manifest.json").read_text())
         stored = sum(s["bytes"] for s in m["shards"])
-        print(f"synthetic {args.dataset}, {results[1]['total']} samples ({results[1]['kept']} kept), "
+        print(f"synthetic {args.dataset}, {results[1]['total']} samples "
+              f"({results[1]['kept']} kept), "
               f"double-sided results cached per model; cold first build: "
               f"{warm['seconds']:.1f} s\n")
         print(f"{'workers':>8}{'seconds':>10}{'samples/s':>11}{'kept/s':>8}{'speed-up':>10}"

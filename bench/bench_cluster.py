@@ -98,7 +98,8 @@ def main(argv=None):
             shutil.copytree(cache, out / "cache")
             results[(label, workers)] = run(syn, out, workers, dask, shard)
         print(f"synthetic ObMan, {args.samples} samples ({warm['kept']} kept), shards of "
-              f"{shard}, double-sided results cached per model (cold build {warm['seconds']:.1f} s)\n")
+              f"{shard}, double-sided results cached per model "
+              f"(cold build {warm['seconds']:.1f} s)\n")
         print(f"{'engine':>14}{'workers':>8}{'seconds':>9}{'samples/s':>11}"
               f"{'vs pool':>9}{'start-up':>10}")
         for (label, w), r in results.items():

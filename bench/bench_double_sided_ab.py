@@ -31,9 +31,9 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import sdfprep  # noqa: E402
-
 from _common import mug, open_variant  # noqa: E402
+
+import sdfprep  # noqa: E402
 
 sdfprep.pin_threads(1)
 
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
             b = new._observe(v, f, config, traversal="robust")
             tb = time.process_time() - t
             print(f"{name:30s} release {a} {ta:.2f} s | robust {b} {tb:.2f} s | difference "
-                  f"{tuple(x - y for x, y in zip(a, b))}")
+                  f"{tuple(x - y for x, y in zip(a, b, strict=True))}")
         return 0
     if not args.against:
         ap.error("give --against REV or --vs-robust")

@@ -41,12 +41,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from _common import cpu, mug, open_variant  # noqa: E402
+
 import sdfprep  # noqa: E402
 from sdfprep.synthetic.mano import synthetic_hand_mesh  # noqa: E402
 from sdfprep.synthetic.obman import messy_open_model  # noqa: E402
 from sdfprep.synthetic.shapes import doubled  # noqa: E402
-
-from _common import cpu, mug, open_variant  # noqa: E402
 
 sdfprep.pin_threads(1)
 
@@ -71,7 +71,8 @@ def trimesh_pipeline(hv, hf, ov, of, points):
     h = trimesh.Trimesh(hv, hf, process=False)
     o = trimesh.Trimesh(ov, of, process=False)
     # trimesh: positive inside; negate to sdfprep's convention
-    return -trimesh.proximity.signed_distance(h, points), -trimesh.proximity.signed_distance(o, points)
+    return (-trimesh.proximity.signed_distance(h, points),
+            -trimesh.proximity.signed_distance(o, points))
 
 
 def bench_objects(palm):
@@ -127,16 +128,20 @@ def main(argv=None):
     print("-" * len(header))
     rows = []
     for name, (ov, of) in objects.items():
-        sdf_t, samples = cpu(lambda: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1),
-                             args.repeat)
+        sdf_t, samples = cpu(
+            lambda ov=ov, of=of: sdfprep.sample_sdf(hv, hf, ov, of, seed=0, threads=1),
+            args.repeat)
         pts = samples.points
-        floor_t, _ = cpu(lambda: floor_distance(hv, hf, ov, of, pts), args.repeat)
+        floor_t, _ = cpu(lambda ov=ov, of=of, pts=pts: floor_distance(hv, hf, ov, of, pts),
+                         args.repeat)
         sel = np.random.default_rng(1).choice(len(pts), subset, replace=False)
-        tm_t, (tm_h, tm_o) = cpu(lambda: trimesh_pipeline(hv, hf, ov, of, pts[sel]), 1)
+        tm_t, (tm_h, tm_o) = cpu(
+            lambda ov=ov, of=of, pts=pts, sel=sel: trimesh_pipeline(hv, hf, ov, of, pts[sel]), 1)
         tm_t *= len(pts) / subset
         ds_t = float("nan")
         if not args.skip_double_sided:
-            ds_t, _ = cpu(lambda: sdfprep.double_sided_test(ov, of), args.ds_repeat)
+            ds_t, _ = cpu(lambda ov=ov, of=of: sdfprep.double_sided_test(ov, of),
+                          args.ds_repeat)
         method = samples.sign_method["object"]
         rows.append((name, len(of), method, sdf_t, floor_t, tm_t, ds_t))
         print(f"{name:<18}{len(of):>7}{method:>17}{sdf_t:>11.3f}{floor_t:>9.3f}"
@@ -149,7 +154,8 @@ def main(argv=None):
         inside = (samples.sdf_obj[samples.source_mesh == 1] < 0).mean()
         print(f"    object points inside the object: {100 * inside:.1f} %, exact winding "
               f"evaluations: {samples.exact_winding_points}")
-    hand_ds, _ = cpu(lambda: sdfprep.double_sided_test(hv, hf), args.ds_repeat) if not args.skip_double_sided else (float("nan"), None)
+    hand_ds, _ = (cpu(lambda: sdfprep.double_sided_test(hv, hf), args.ds_repeat)
+                  if not args.skip_double_sided else (float("nan"), None))
     print(f"\ndouble-sided test of the hand ({len(hf)} faces): {hand_ds:.2f} s")
     worst = max(r[3] for r in rows)
     print(f"slowest row: {worst:.3f} core-s per 40,000 points (goal <= 1.5)")

@@ -19,10 +19,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main(argv=None) -> int:
-    from sdfprep.pipeline.config import PRECISIONS, BuildConfig
-    from sdfprep.pipeline.run import run_build
     from sdfprep.datasets.obman import ObManReader
     from sdfprep.geometry.double_sided import DoubleSidedConfig
+    from sdfprep.pipeline.config import PRECISIONS, BuildConfig
+    from sdfprep.pipeline.run import run_build
     from sdfprep.synthetic.obman import write_synthetic_obman
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

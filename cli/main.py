@@ -185,8 +185,8 @@ def build_options(fn):
 
 
 def _build_config(kw: dict, **extra):
-    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.geometry.double_sided import DoubleSidedConfig
+    from sdfprep.pipeline.config import BuildConfig
 
     return BuildConfig(
         seed=kw["seed"], shard_size=kw["shard_size"], compression=kw["compression"],
@@ -312,7 +312,8 @@ def build_dexycb(dexycb_root, mano_root, setup, subset, sides, contact_rule,
     report = _run(reader, config, kw, reader_options={"sides": list(side_tuple),
                                                       "strict": not non_strict})
     manifest = json.loads((Path(report.out_dir) / "manifest.json").read_text())
-    kept = [i for i, st in zip(manifest["samples"]["id"], manifest["samples"]["status"])
+    kept = [i for i, st in zip(manifest["samples"]["id"], manifest["samples"]["status"],
+                               strict=True)
             if st == "kept"]
     path = export_id_list(kept, export_ids or Path(report.out_dir) / f"{reader.split}_ids.json")
     click.echo(f"  kept ids: {path}")

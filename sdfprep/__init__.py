@@ -24,10 +24,26 @@ from .errors import (
     SampleError,
     SdfprepError,
 )
-from .geometry.contact import ContactResult, contact_measures, mesh_mesh_distance, vertex_vertex_distance
-from .geometry.double_sided import DoubleSidedCache, DoubleSidedConfig, DoubleSidedResult, double_sided_test
+from .geometry.contact import (
+    ContactResult,
+    contact_measures,
+    mesh_mesh_distance,
+    vertex_vertex_distance,
+)
+from .geometry.double_sided import (
+    DoubleSidedCache,
+    DoubleSidedConfig,
+    DoubleSidedResult,
+    double_sided_test,
+)
 from .geometry.mesh import MeshTopology, mesh_hash, mesh_topology
-from .geometry.sampling import Normalisation, SamplingConfig, SdfSamples, joint_normalisation, sample_sdf
+from .geometry.sampling import (
+    Normalisation,
+    SamplingConfig,
+    SdfSamples,
+    joint_normalisation,
+    sample_sdf,
+)
 from .geometry.signed import MeshSDF, SignedDistanceResult, choose_sign_method, signed_distance
 from .threads import pin_threads
 from .tolerances import SIGN_CONVENTION

@@ -25,7 +25,7 @@ _HINTS = {
 }
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def require(module: str):
     """Import and return ``module``, or raise MissingDependencyError with an install hint."""
     try:

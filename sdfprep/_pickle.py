@@ -15,7 +15,7 @@ import pickle
 import numpy as np
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def allowed_globals() -> dict:
     """(module, name) -> object for numpy reconstruction helpers and builtin containers."""
     import builtins

@@ -22,9 +22,9 @@ import logging
 import os
 from pathlib import Path
 
+from .datasets.obman import ObManReader
 from .pipeline.config import BuildConfig
 from .pipeline.run import run_build
-from .datasets.obman import ObManReader
 from .stats import compute_stats
 from .synthetic.obman import write_synthetic_obman
 

@@ -280,8 +280,9 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
     reader = ShardReader(index.shard_paths)
     n = len(index) if limit is None else min(limit, len(index))
     try:
-        from PIL import Image
         import io
+
+        from PIL import Image
 
         for i in range(n):
             sid = index.sample_id[i]

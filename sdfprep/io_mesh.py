@@ -1,8 +1,11 @@
 """Reading mesh files into plain arrays, without trimesh's processing.
 
-``process=False`` keeps the file's vertex order and duplicates (texture seams), so face
-indices stay aligned with what the file says; faces are read as int64 (ObMan's official reader
-casts to int16, which wraps above 32,767 vertices).
+OBJ files are read by the same parser the builds use
+(:func:`sdfprep.datasets.shapenet.parse_obj`), so ``inspect-mesh`` reports on exactly the mesh
+a build would sign (same vertices, same twin faces, same content hash). Other formats go
+through trimesh with ``process=False``, which keeps the file's vertex order and duplicates
+(texture seams), so face indices stay aligned with what the file says. Faces are int64
+(ObMan's official reader casts to int16, which wraps above 32,767 vertices).
 """
 
 from __future__ import annotations
@@ -27,12 +30,18 @@ def load_mesh_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     ------
     MeshError
         Missing or unreadable file, no triangles, or an invalid mesh.
+    DatasetError
+        An OBJ file that cannot be parsed (the builds' parser).
     """
     import trimesh
 
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise MeshError(f"{path}: mesh file not found")
+    if path.lower().endswith(".obj"):
+        from .datasets.shapenet import parse_obj
+
+        return parse_obj(path, what=path)
     try:
         loaded = trimesh.load(path, process=False, force="mesh", skip_materials=True)
     except Exception as exc:  # trimesh raises many types for corrupt files

@@ -70,7 +70,8 @@ SAMPLE_FIELDS = {
     "double_sided_hand": ((3,), "f4"),
     "contact": ((5,), "f8"),
     "exact_winding_points": ((), "i4"),
-    # twin faces of the object's mesh: sets, two-sided sets, reoriented, dropped, seen from both sides
+    # twin faces of the object's mesh: sets, two-sided sets, reoriented, dropped, seen from
+    # both sides
     "twins_object": ((5,), "i4"),
     # fraction of the points drawn near each mesh's surface that are inside it (hand, object)
     "inside_fraction": ((2,), "f4"),

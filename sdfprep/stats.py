@@ -50,7 +50,7 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     kept = status == "kept"
     reasons: dict[str, int] = {}
     examples: dict[str, str] = {}
-    for st, r in zip(cols["status"], cols["reason"]):
+    for st, r in zip(cols["status"], cols["reason"], strict=True):
         if st == "kept":
             continue
         key = f"{st}: {r.split(':', 1)[0]}" if st == "rejected" else "failed"
@@ -64,7 +64,7 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     hist = {"sdf_hand": np.zeros(len(SDF_BINS) - 1, np.int64),
             "sdf_obj": np.zeros(len(SDF_BINS) - 1, np.int64)}
     sign_methods: dict[str, int] = {}
-    kept_rows = [(s, r) for s, r, st in zip(cols["shard"], cols["row"], cols["status"])
+    kept_rows = [(s, r) for s, r, st in zip(cols["shard"], cols["row"], cols["status"], strict=True)
                  if st == "kept"]
     pick = set(np.linspace(0, len(kept_rows) - 1, min(max_samples, len(kept_rows))).astype(int)
                ) if kept_rows else set()
@@ -100,7 +100,7 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
                    "rejected": int((status == "rejected").sum()),
                    "failed": int((status == "failed").sum())},
         "reasons": reasons, "reason_examples": examples,
-        "points": {name: int(n) for name, n in zip(BLOCKS, block_totals)},
+        "points": {name: int(n) for name, n in zip(BLOCKS, block_totals, strict=True)},
         "points_per_sample": float(block_totals.sum() / n_kept) if n_kept else 0.0,
         "sign_methods": sign_methods,
         "sdf_histogram": {"bin_edges_m": SDF_BINS.tolist(),
@@ -132,8 +132,8 @@ def _twin_summary(cols: dict, kept: np.ndarray) -> dict:
     """
     twins = cols.get("twins_object") or [None] * len(kept)
     inside = cols.get("inside_fraction") or [None] * len(kept)
-    rec = [t for t, k in zip(twins, kept) if k and t is not None]
-    fr = [x[1] for x, k in zip(inside, kept) if k and x is not None]
+    rec = [t for t, k in zip(twins, kept, strict=True) if k and t is not None]
+    fr = [x[1] for x, k in zip(inside, kept, strict=True) if k and x is not None]
     return {
         "samples_with_two_sided_objects": int(sum(1 for t in rec if t[1] > 0)),
         "object_twin_sets": int(sum(t[0] for t in rec)),
@@ -162,7 +162,7 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
         problems.append(f"{len(ids) - len(set(ids))} sample ids appear more than once")
     kept_per_shard: dict[int, list[int]] = {}
     for sid, st, shard, row, reason in zip(ids, cols["status"], cols["shard"], cols["row"],
-                                           cols["reason"]):
+                                           cols["reason"], strict=False):
         if st not in ("kept", "rejected", "failed"):
             problems.append(f"sample {sid}: unknown status {st!r}")
         elif st == "kept":
@@ -193,7 +193,7 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
         rows = sorted(kept_per_shard.get(s["index"], []))
         if rows != list(range(n)):
             problems.append(f"{s['file']}: holds {n} samples, manifest lists rows {rows[:5]}...")
-        manifest_ids = [i for i, st, sh in zip(ids, cols["status"], cols["shard"])
+        manifest_ids = [i for i, st, sh in zip(ids, cols["status"], cols["shard"], strict=False)
                         if st == "kept" and sh == s["index"]]
         if sorted(manifest_ids) != sorted(stored):
             problems.append(f"{s['file']}: sample ids differ from the manifest")

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfprep.pipeline.config import BuildConfig
-from sdfprep.pipeline.run import run_build
 from sdfprep.errors import ConfigError, DatasetError
 from sdfprep.geometry.double_sided import DoubleSidedConfig
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
 from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
 
@@ -45,8 +45,8 @@ def built(tmp_path_factory):
 def test_counts_and_reasons(built):
     out, reader, cfg, report = built
     m = json.loads((out / "manifest.json").read_text())
-    status = dict(zip(m["samples"]["id"], m["samples"]["status"]))
-    reason = dict(zip(m["samples"]["id"], m["samples"]["reason"]))
+    status = dict(zip(m["samples"]["id"], m["samples"]["status"], strict=True))
+    reason = dict(zip(m["samples"]["id"], m["samples"]["reason"], strict=True))
     assert len(status) == 9
     # objects cycle mug, can, mug, bowl: the open zero-thickness bowl is rejected
     bowls = [f"{i * 3:08d}" for i in range(9) if i % 4 == 3]
@@ -63,7 +63,8 @@ def test_counts_and_reasons(built):
 def test_stored_sdf_against_exact_reference_in_wrist_frame(built):
     out, reader, cfg, report = built
     m = json.loads((out / "manifest.json").read_text())
-    sid = next(i for i, st in zip(m["samples"]["id"], m["samples"]["status"]) if st == "kept")
+    sid = next(i for i, st in zip(m["samples"]["id"], m["samples"]["status"], strict=True)
+               if st == "kept")
     k = m["samples"]["id"].index(sid)
     shard, row = m["samples"]["shard"][k], m["samples"]["row"][k]
     sample = reader.load(sid)
@@ -205,8 +206,8 @@ def test_sample_the_writer_refuses_fails_alone(tmp_path, monkeypatch):
     reader = ToyReader(n=4, objects=("mug", "can", "mug", "can"))
     report = run_build(reader, BuildConfig(shard_size=4, double_sided=FAST), tmp_path / "o")
     m = json.loads((tmp_path / "o" / "manifest.json").read_text())
-    status = dict(zip(m["samples"]["id"], m["samples"]["status"]))
-    reason = dict(zip(m["samples"]["id"], m["samples"]["reason"]))
+    status = dict(zip(m["samples"]["id"], m["samples"]["status"], strict=True))
+    reason = dict(zip(m["samples"]["id"], m["samples"]["reason"], strict=True))
     assert status["00000003"] == "failed" and "non-finite" in reason["00000003"]
     assert report.failed == 1 and report.kept == 3
     assert check_output(tmp_path / "o")["ok"]
@@ -273,7 +274,8 @@ def test_killed_build_resumes_to_identical_output(built, tmp_path):
         from sdfprep.pipeline.run import run_build
         from sdfprep.geometry.double_sided import DoubleSidedConfig
         run_build(ToyReader(n=9, broken=("00000006",), nan_ids=("00000012",)),
-                  BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)),
+                  BuildConfig(shard_size=4,
+                              double_sided=DoubleSidedConfig(views=20, resolution=100)),
                   {str(target)!r}, workers=1)
     """)
     kill_after_first_shard(script, target)

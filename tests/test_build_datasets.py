@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfprep.pipeline.config import BuildConfig
-from sdfprep.pipeline.run import run_build
 from sdfprep.datasets.dexycb import DexYCBReader, count_filters
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.geometry.double_sided import DoubleSidedConfig
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
 from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
 from sdfprep.synthetic.obman import reference_mesh, write_synthetic_obman
@@ -40,7 +40,7 @@ def manifest(out):
 def status_of(out):
     m = manifest(out)["samples"]
     return {i: (st, r, sh, row) for i, st, r, sh, row in
-            zip(m["id"], m["status"], m["reason"], m["shard"], m["row"])}
+            zip(m["id"], m["status"], m["reason"], m["shard"], m["row"], strict=True)}
 
 
 def stored_points(out, shard, row):
@@ -136,7 +136,8 @@ def test_obman_every_kept_object_has_an_inside(obman_build):
     m = manifest(out)["samples"]
     two_sided = 0
     for sid, status, shard, row, twins, frac in zip(m["id"], m["status"], m["shard"], m["row"],
-                                                     m["twins_object"], m["inside_fraction"]):
+                                                     m["twins_object"], m["inside_fraction"],
+                                                     strict=True):
         if status != "kept":
             continue
         with open_shard(Path(out) / f"shards/shard-{shard:05d}.h5") as f:
@@ -156,7 +157,7 @@ def test_obman_every_kept_object_has_an_inside(obman_build):
 def test_obman_scale_factor_definition(obman_build):
     syn, reader, cfg, report, out = obman_build
     radii = []
-    for sid, (status, _, shard, row) in status_of(out).items():
+    for _sid, (status, _, shard, row) in status_of(out).items():
         if status == "kept":
             pts, _ = stored_points(out, shard, row)
             inside = (pts[:, 3] < 0) | (pts[:, 4] < 0)

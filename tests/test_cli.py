@@ -6,9 +6,7 @@ import json
 
 import numpy as np
 import pytest
-
 import trimesh
-
 from sdfprep.cli.main import main
 
 from . import geometry_fixtures as fx
@@ -99,3 +97,19 @@ def test_mano_convert_error_names_file(tmp_path, capsys):
 def test_version(capsys):
     assert main(["--version"]) == 0
     assert "sdfprep" in capsys.readouterr().out
+
+
+def test_inspect_mesh_reads_obj_like_a_build(tmp_path, capsys):
+    """A ShapeNet-like OBJ (twins on duplicated positions): inspect-mesh sees the builds' mesh."""
+    from sdfprep.datasets.shapenet import parse_obj
+    from sdfprep.synthetic.obman import write_shapenet_models
+
+    models = write_shapenet_models(tmp_path, names=("mug",))
+    m = models["mug"]
+    path = tmp_path / m.class_id / m.model_id / "models" / "model_normalized.obj"
+    v, f = parse_obj(str(path))
+    assert main(["inspect-mesh", str(path), "--json", "--no-double-sided"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["vertices"] == len(v) and report["faces"] == len(f)
+    assert report["twins"]["opposite_sets"] == m.twin_faces > 0
+    assert report["single_sided"]["closed"] and report["sign_method"] == "ray_winding"

@@ -20,11 +20,11 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from sdfprep.pipeline.config import BuildConfig
-from sdfprep.pipeline.scheduling import make_executor
-from sdfprep.pipeline.run import run_build
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.errors import ConfigError, MissingDependencyError
+from sdfprep.pipeline.config import BuildConfig
+from sdfprep.pipeline.run import run_build
+from sdfprep.pipeline.scheduling import make_executor
 from sdfprep.synthetic.obman import write_synthetic_obman
 
 from .pipeline_fixtures import ToyReader

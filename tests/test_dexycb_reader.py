@@ -30,7 +30,6 @@ from sdfprep.synthetic.dexycb import write_synthetic_dexycb
 from .dexycb_fixtures import small_reader
 
 
-
 def _labels(tree, ref):
     with np.load(tree.root / ref.labels_relpath) as z:
         return {k: z[k] for k in z.files}
@@ -214,7 +213,7 @@ def test_filter_counts_match_ground_truth(dexycb_small, rule, sides):
     assert exp["after_side"] > exp["after_valid"] > exp["after_contact"] > 0
     status_of_kind = {"contact": "kept", "mesh_only": "kept" if rule == "mesh" else "no_contact",
                       "far": "no_contact", "invalid": "invalid"}
-    for key, st in zip(keys, fc.samples):
+    for key, st in zip(keys, fc.samples, strict=True):
         info = dexycb_small.seq_info[key[:2]]
         kind = dexycb_small.kind(*key)
         want = "side" if info.side not in sides else status_of_kind[kind]

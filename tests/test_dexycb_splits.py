@@ -79,7 +79,8 @@ def test_split_counts_and_order(dexycb_full, setup, subset):
     assert got == expected
     assert [r.index for r in refs] == list(range(len(refs)))
     # the reader's ids are the 8-digit indices, and ref() agrees with the enumeration
-    reader = DexYCBReader(DexYCBConfig(dexycb_full.root, dexycb_full.mano_root, setup.upper(), subset))
+    reader = DexYCBReader(DexYCBConfig(dexycb_full.root, dexycb_full.mano_root, setup.upper(),
+                                       subset))
     ids = reader.sample_ids()
     assert ids == [f"{i:08d}" for i in range(len(expected))]
     assert reader.split == f"{setup}_{subset}"

@@ -19,9 +19,9 @@ KEYS4 = ("pos", "neg", "lab_pos", "lab_neg", "lab_pos_other", "lab_neg_other")
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
+    from sdfprep.pipeline.config import BuildConfig
 
     tmp = tmp_path_factory.mktemp("export")
     syn, out, _ = build_synthetic_obman(tmp, 6, BuildConfig(
@@ -34,7 +34,7 @@ def built(tmp_path_factory):
 def _kept(out):
     m = json.loads((out / "manifest.json").read_text())
     return [(i, s, r) for i, st, s, r in zip(m["samples"]["id"], m["samples"]["status"],
-                                            m["samples"]["shard"], m["samples"]["row"])
+                                            m["samples"]["shard"], m["samples"]["row"], strict=True)
             if st == "kept"]
 
 
@@ -96,7 +96,8 @@ def test_layout_keys_dtypes(built):
         assert nrm["scale"].shape == (1,) and nrm["scale"].dtype == np.float32
         if shard == 0:
             o = f0["images_offsets"]
-            assert (to / "rgb" / f"{sid}.jpg").read_bytes() == f0["images"][o[row]:o[row + 1]].tobytes()
+            assert ((to / "rgb" / f"{sid}.jpg").read_bytes()
+                    == f0["images"][o[row]:o[row + 1]].tobytes())
     ids = [k[0] for k in kept]
     split = json.loads(open(result["splits"]["alignsdf"]).read())
     assert split == {"obman": {}, "train": ids}
@@ -140,7 +141,8 @@ def test_round_trip_against_the_dataset(built):
             for half, name in ((slice(0, 500), "pos"), (slice(500, 1000), "neg")):
                 pts, lab, keep = ref[f"{mesh}_{name}"]
                 sel = idx[half]
-                assert keep[sel].all()  # the Dataset's far filter kept only what the reference keeps
+                # the Dataset's far filter kept only what the reference keeps
+                assert keep[sel].all()
                 np.testing.assert_allclose(got[half], pts[sel], atol=tol, rtol=0)
                 np.testing.assert_array_equal(labels[half], lab[sel])
         assert torch.is_tensor(x["hand_points"])

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pytest
 
+from sdfprep.datasets.obman import ObManReader
+from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.pipeline import shard_task as runner
 from sdfprep.pipeline.config import BuildConfig
 from sdfprep.pipeline.run import run_build
-from sdfprep.datasets.obman import ObManReader
-from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.shards import ShardWriter, open_shard
 from sdfprep.stats import check_output
 from sdfprep.synthetic.obman import write_synthetic_obman
@@ -52,7 +52,8 @@ def assert_accounted(out, ids) -> dict:
     m = json.loads((out / "manifest.json").read_text())
     cols = m["samples"]
     assert Counter(cols["id"]) == Counter(ids), "every input id exactly once in the manifest"
-    status = {i: (st, r) for i, st, r in zip(cols["id"], cols["status"], cols["reason"])}
+    status = {i: (st, r)
+              for i, st, r in zip(cols["id"], cols["status"], cols["reason"], strict=True)}
     # the shard files themselves: every kept id stored exactly once, nothing else stored
     stored = Counter()
     for s in m["shards"]:

@@ -173,7 +173,7 @@ def messy_open_mesh(seed=0):
     """Overlapping parts, holes, flipped faces, a non-manifold fin, partly doubled."""
     g = np.random.default_rng(seed)
     parts = []
-    for k in range(6):
+    for _ in range(6):
         v, f = fx.sphere(2, radius=g.uniform(0.2, 0.5), centre=g.uniform(-0.5, 0.5, 3))
         keep = g.random(len(f)) > 0.03  # holes
         f = f[keep]
@@ -200,7 +200,7 @@ def test_messy_mesh_is_signed_like_its_single_sided_reference():
     """Against libigl's exact winding number of the un-doubled, un-flipped soup."""
     g = np.random.default_rng(5)
     parts = []
-    for k in range(5):
+    for _ in range(5):
         parts.append(fx.sphere(2, radius=g.uniform(0.2, 0.5), centre=g.uniform(-0.5, 0.5, 3)))
     v, f = fx.concatenate(*parts)
     f = f[g.random(len(f)) > 0.02]  # holes

@@ -97,11 +97,12 @@ def test_synthetic_structure_matches_real_mano():
     assert np.abs(d["hands_mean"]).max() > 0.1
     # topology: a disc (chi = 1) with one 16-vertex wrist loop; a sphere once closed
     f = d["f"].astype(np.int64)
-    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0)
+    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1),
+                      axis=0)
     assert 778 - len(edges) + 1538 == 1
     assert np.unique(f).size == 778
     loops = find_boundary_loops(f)
-    assert [len(l) for l in loops] == [16]
+    assert [len(loop) for loop in loops] == [16]
     # a real hand's size, in metres
     v = d["v_template"]
     assert 0.15 < np.ptp(v[:, 0]) < 0.22
@@ -109,15 +110,15 @@ def test_synthetic_structure_matches_real_mano():
 
 @pytest.mark.parametrize("side", SIDES)
 def test_left_right_relation_like_the_real_pair(side):
-    r, l = make_synthetic_mano("right"), make_synthetic_mano("left")
-    np.testing.assert_array_equal(l["v_template"], r["v_template"] * MIRROR)
-    np.testing.assert_array_equal(l["f"], r["f"][:, ::-1])
-    np.testing.assert_array_equal(l["weights"], r["weights"])
-    np.testing.assert_array_equal(l["J_regressor"].toarray(), r["J_regressor"].toarray())
-    np.testing.assert_array_equal(l["shapedirs"], r["shapedirs"])  # the real left bug
-    np.testing.assert_allclose(l["hands_mean"], mirror_pose(r["hands_mean"]))
-    np.testing.assert_allclose(l["hands_components"], mirror_pose(r["hands_components"]))
-    assert not np.allclose(l["posedirs"], r["posedirs"])
+    right, left = make_synthetic_mano("right"), make_synthetic_mano("left")
+    np.testing.assert_array_equal(left["v_template"], right["v_template"] * MIRROR)
+    np.testing.assert_array_equal(left["f"], right["f"][:, ::-1])
+    np.testing.assert_array_equal(left["weights"], right["weights"])
+    np.testing.assert_array_equal(left["J_regressor"].toarray(), right["J_regressor"].toarray())
+    np.testing.assert_array_equal(left["shapedirs"], right["shapedirs"])  # the real left bug
+    np.testing.assert_allclose(left["hands_mean"], mirror_pose(right["hands_mean"]))
+    np.testing.assert_allclose(left["hands_components"], mirror_pose(right["hands_components"]))
+    assert not np.allclose(left["posedirs"], right["posedirs"])
 
 
 # ----------------------------------------------------------------------------- loading
@@ -318,7 +319,7 @@ def test_joint_order_tips_and_units(models, side):
     out = mano_forward(model, pose, betas, pose_format="pca", flat_hand_mean=False)
     tips = model.tip_vertex_ids
     assert tips == ((745, 317, 444, 556, 673) if side == "right" else (745, 317, 445, 556, 673))
-    for j, vid in zip((4, 8, 12, 16, 20), tips):
+    for j, vid in zip((4, 8, 12, 16, 20), tips, strict=True):
         np.testing.assert_array_equal(out.joints[:, j], out.vertices[:, vid])
     assert JOINT21_NAMES[4] == "thumb_tip" and JOINT21_NAMES[20] == "little_tip"
     # joint 0 = wrist = origin of G_0 = regressed wrist of the shaped template (no trans)
@@ -334,7 +335,7 @@ def test_joint_order_tips_and_units(models, side):
     assert 0.1 < length < 0.25
     # the tip vertices are the extreme vertices of their fingers (farthest from the DIP)
     dom = np.argmax(model.weights, axis=1)
-    for dip, vid in zip((15, 3, 6, 12, 9), tips):
+    for dip, vid in zip((15, 3, 6, 12, 9), tips, strict=True):
         assert dom[vid] == dip
         dist = np.linalg.norm(flat.vertices[dom == dip] - flat.native_joints[dip], axis=1)
         assert dist.max() - np.linalg.norm(flat.vertices[vid] - flat.native_joints[dip]) < 1e-9
@@ -353,13 +354,13 @@ def test_translation_added_after_skinning(right_model):
 def test_left_is_the_mirror_of_right_except_shape(right_model, left_model):
     rng = np.random.default_rng(9)
     pose = random_pose(rng, 3, 20)
-    r = mano_forward(right_model, pose, pose_format="pca", flat_hand_mean=False)
+    right = mano_forward(right_model, pose, pose_format="pca", flat_hand_mean=False)
     lpose = np.concatenate([mirror_pose(pose[:, :3]), pose[:, 3:]], axis=1)  # PCA is mirrored
-    l = mano_forward(left_model, lpose, pose_format="pca", flat_hand_mean=False)
-    np.testing.assert_allclose(l.vertices, r.vertices * MIRROR, atol=1e-12)
+    left = mano_forward(left_model, lpose, pose_format="pca", flat_hand_mean=False)
+    np.testing.assert_allclose(left.vertices, right.vertices * MIRROR, atol=1e-12)
     keep = [j for j in range(21) if j != 12]  # middle tip: vertex 445 (left) vs 444 (right)
-    np.testing.assert_allclose(l.joints[:, keep], r.joints[:, keep] * MIRROR, atol=1e-12)
-    assert np.abs(l.joints[:, 12] - r.joints[:, 12] * MIRROR).max() < 0.005
+    np.testing.assert_allclose(left.joints[:, keep], right.joints[:, keep] * MIRROR, atol=1e-12)
+    assert np.abs(left.joints[:, 12] - right.joints[:, 12] * MIRROR).max() < 0.005
     betas = np.ones(10)
     rb = mano_forward(right_model, pose[0], betas, pose_format="pca", flat_hand_mean=False)
     lb = mano_forward(left_model, lpose[0], betas, pose_format="pca", flat_hand_mean=False)
@@ -386,14 +387,14 @@ def test_closed_hand_is_watertight_and_outward(models, side):
 
 
 def test_close_wrist_orients_by_boundary_and_rejects_bad_input(right_model, left_model):
-    r, l = close_wrist(right_model.faces), close_wrist(left_model.faces)
+    right, left = close_wrist(right_model.faces), close_wrist(left_model.faces)
     # the left mesh has reversed winding, so its cap is reversed too
     def canon(t):
         return tuple(np.roll(t, -int(np.argmin(t))).tolist())
 
-    assert {canon(t[::-1]) for t in r[1538:]} == {canon(t) for t in l[1538:]}
+    assert {canon(t[::-1]) for t in right[1538:]} == {canon(t) for t in left[1538:]}
     with pytest.raises(MeshError):
-        close_wrist(r)  # already closed: no loop
+        close_wrist(right)  # already closed: no loop
     with pytest.raises(MeshError):
         tip_face = np.flatnonzero(np.any(right_model.faces == 745, axis=1))[0]
         close_wrist(np.delete(right_model.faces, tip_face, axis=0))  # a second hole
@@ -454,7 +455,7 @@ def test_part_labels(models, side):
     fingers = np.where(fine > 0, (fine - 1) // 3 + 1, 0)
     np.testing.assert_array_equal(fingers, coarse)
     faces = close_wrist(model.faces)
-    for vid, expected in zip(model.tip_vertex_ids, (1, 4, 7, 10, 13)):
+    for vid, expected in zip(model.tip_vertex_ids, (1, 4, 7, 10, 13), strict=True):
         assert set(fine[np.any(faces == vid, axis=1)].tolist()) == {expected}
     # left and right label the same faces identically (same weights, same face order)
     other = hand_part_labels(load_mano_like(model))

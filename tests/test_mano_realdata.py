@@ -16,7 +16,8 @@ from sdfprep.mano import close_wrist, find_boundary_loops, hand_part_labels, loa
 MANO_DIR = os.environ.get("SDFPREP_MANO_DIR")
 pytestmark = [
     pytest.mark.realdata,
-    pytest.mark.skipif(not MANO_DIR, reason="set SDFPREP_MANO_DIR to the folder with the MANO pkl files"),
+    pytest.mark.skipif(not MANO_DIR,
+                       reason="set SDFPREP_MANO_DIR to the folder with the MANO pkl files"),
 ]
 
 
@@ -26,7 +27,7 @@ def test_real_model_loads_and_closes(side):
     assert "chumpy" not in sys.modules
     assert model.shapedirs.shape == (778, 3, 10)
     loops = find_boundary_loops(model.faces)
-    assert [len(l) for l in loops] == [16]
+    assert [len(loop) for loop in loops] == [16]
     closed = close_wrist(model.faces)
     out = mano_forward(model, np.zeros(48), pose_format="axisang", flat_hand_mean=False)
     mesh = trimesh.Trimesh(out.vertices, closed, process=False)

@@ -95,8 +95,9 @@ def test_load_shapes_dtypes_frames(obman_tree, obman_reader):
         homo = np.c_[s.object_rest_vertices, np.ones(nv)]
         expect = blender_to_cv((homo @ A.T)[:, :3])
         np.testing.assert_allclose(s.object_vertices, expect, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(s.object_transform @ np.c_[s.object_rest_vertices, np.ones(nv)].T,
-                                   np.c_[s.object_vertices, np.ones(nv)].T, atol=1e-12)
+        np.testing.assert_allclose(
+            s.object_transform @ np.c_[s.object_rest_vertices, np.ones(nv)].T,
+            np.c_[s.object_vertices, np.ones(nv)].T, atol=1e-12)
         truth = obman_tree.samples[sid]
         assert s.object_model_id == f"shapenet/{truth.class_id}/{truth.model_id}"
         assert np.array_equal(s.camera_intrinsics, OBMAN_INTRINSICS)
@@ -237,7 +238,7 @@ def test_truncated_meta(tree_copy):
 
 def test_empty_and_garbage_meta(tree_copy):
     reader = ObManReader(tree_copy.config())
-    for sid, data in zip(tree_copy.ids[:2], (b"", b"not a pickle at all")):
+    for sid, data in zip(tree_copy.ids[:2], (b"", b"not a pickle at all"), strict=True):
         p = meta_path(tree_copy, sid)
         p.write_bytes(data)
         with pytest.raises(DatasetError) as err:

@@ -17,7 +17,8 @@ def test_every_package_directory_is_listed_in_pyproject():
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     listed = set(conf["packages"])
     mapping = conf.get("package-dir", {})
-    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "sdfprep").rglob("__init__.py")}
+    found = {".".join(p.parent.relative_to(ROOT).parts)
+             for p in (ROOT / "sdfprep").rglob("__init__.py")}
     found |= {name for name, folder in mapping.items() if (ROOT / folder / "__init__.py").is_file()}
     assert found == listed, f"not listed: {found - listed}; listed but absent: {listed - found}"
     assert mapping == {"sdfprep.cli": "cli"}

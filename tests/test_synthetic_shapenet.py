@@ -83,7 +83,7 @@ class Analysis:
         self.rkey, self.rsign = keys_and_signs(self.rm, self.n)
         _, self.group, self.count = np.unique(self.key, return_inverse=True, return_counts=True)
         self.group = self.group.reshape(-1)
-        ref = dict(zip(self.rkey.tolist(), self.rsign.tolist()))
+        ref = dict(zip(self.rkey.tolist(), self.rsign.tolist(), strict=True))
         # winding of the reference face with the same position triple (0: none, a fin)
         self.ref_sign = np.array([ref.get(k, 0) for k in self.key.tolist()])
 
@@ -214,7 +214,7 @@ def test_can_twin_follows_on_same_indices(models):
     faces = [ln.split()[1:] for ln in (folder / "model_normalized.obj").read_text().splitlines()
              if ln.startswith("f ")]
     assert len(faces) % 2 == 0
-    for out, twin in zip(faces[0::2], faces[1::2]):
+    for out, twin in zip(faces[0::2], faces[1::2], strict=True):
         assert twin == [out[0]] + out[:0:-1]  # same tokens, reversed winding
     assert len(np.unique(v, axis=0)) == len(v)  # no duplicated positions
 
@@ -225,7 +225,7 @@ def test_mug_twins_on_duplicate_positions(models):
     outward, twin = a.pairs()
     assert len(outward) == len(f) // 2 and (twin < outward).all()  # inward copy first
     # the twin's v indices are other lines than the outward copy's, at the same positions
-    for i, j in zip(outward[:100], twin[:100]):
+    for i, j in zip(outward[:100], twin[:100], strict=True):
         assert not set(f[i]) & set(f[j])
         assert {v[k].tobytes() for k in f[i]} == {v[k].tobytes() for k in f[j]}
     assert m.parts == 2
@@ -320,7 +320,7 @@ def test_pkl_cache_merged_positions_twins_kept(models, name):
 
 def test_deterministic(models, tmp_path):
     again = write_shapenet_models(tmp_path)
-    for name, (m, folder, v, f, _) in models.items():
+    for name, (m, folder, _v, _f, _) in models.items():
         assert again[name] == m
         other = tmp_path / m.class_id / m.model_id / "models"
         for file in sorted(folder.iterdir()):

@@ -18,7 +18,13 @@ h5py = pytest.importorskip("h5py")
 from sdfprep.errors import ConfigError  # noqa: E402
 from sdfprep.train import EpochSampler, HandObjectSDFDataset, sdf_l1_loss  # noqa: E402
 from sdfprep.train.augment import (  # noqa: E402
-    image_map, left_multiply_z, project, rotate_image, rotate_points_2d, rotation_z)
+    image_map,
+    left_multiply_z,
+    project,
+    rotate_image,
+    rotate_points_2d,
+    rotation_z,
+)
 
 
 def _rodrigues(v):
@@ -33,9 +39,9 @@ def _rodrigues(v):
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
-    from sdfprep.pipeline.config import BuildConfig
     from sdfprep.demo import build_synthetic_obman
     from sdfprep.geometry.double_sided import DoubleSidedConfig
+    from sdfprep.pipeline.config import BuildConfig
 
     _, out, _ = build_synthetic_obman(tmp_path_factory.mktemp("train"), 8, BuildConfig(
         shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)))
@@ -63,7 +69,8 @@ def _scale(build):
 def test_shapes_dtypes_and_ids(build):
     ds = HandObjectSDFDataset(build)
     m = json.loads((build / "manifest.json").read_text())
-    kept = [i for i, st in zip(m["samples"]["id"], m["samples"]["status"]) if st == "kept"]
+    kept = [i for i, st in zip(m["samples"]["id"], m["samples"]["status"], strict=True)
+            if st == "kept"]
     assert list(ds.sample_ids) == kept and len(ds) == len(kept)
     assert ds.scale_factor == pytest.approx(_scale(build))
     x = ds[0]
@@ -250,7 +257,7 @@ def test_dataloader_workers_match_single_process(build, context):
     got = _collect(torch.utils.data.DataLoader(
         ds, batch_size=2, num_workers=2, multiprocessing_context=context))
     assert len(ref) == len(got)
-    for a, b in zip(ref, got):
+    for a, b in zip(ref, got, strict=True):
         assert a["sample_id"] == b["sample_id"]
         for k in a:
             if torch.is_tensor(a[k]):

@@ -11,8 +11,9 @@ y down, z forward), **metres** (ObMan's Blender frame is converted by the reader
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 

@@ -34,9 +34,9 @@ import math
 import os
 import threading
 import zipfile
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -607,7 +607,7 @@ class DexYCBReader:
 
     # ------------------------------------------------------------------ dry run
     def evaluate(self, sample_id, contact_rule: str = "mesh",
-                 threshold: float = CONTACT_THRESHOLD) -> "SampleStatus":
+                 threshold: float = CONTACT_THRESHOLD) -> SampleStatus:
         """The filter chain for one sample (side, validity, contact) without its image."""
         ref = self._as_ref(sample_id)
         if ref.mano_side not in self.config.sides:
@@ -768,7 +768,8 @@ def count_filters(reader: DexYCBReader, contact_rule: str = "mesh",
     try:
         threshold = float(threshold)
     except (TypeError, ValueError):
-        raise ConfigError(f"contact threshold must be a number (metres), got {threshold!r}") from None
+        raise ConfigError(
+            f"contact threshold must be a number (metres), got {threshold!r}") from None
     if not (threshold >= 0 and math.isfinite(threshold)):
         raise ConfigError(f"contact threshold must be a finite distance >= 0 m, got {threshold}")
     if not isinstance(workers, int) or workers < 1:

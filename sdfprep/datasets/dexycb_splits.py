@@ -11,14 +11,15 @@ cameras (into :data:`SERIALS`) and which of each subject's 100 sequences (into t
 (camera-major, frame-minor within a sequence). That number is the toolkit's dataset index;
 published id lists (AlignSDF, gSDF) store it as an 8-digit zero-padded string.
 
-=====  ===================================  ===========================  ==========================
-setup  train                                val                          test
-=====  ===================================  ===========================  ==========================
-s0     subjects 0-9, ``i % 5 != 4``         subjects 0-1, ``i % 5 == 4``  subjects 2-9, ``i % 5 == 4``
-s1     subjects 0-5 and 9, all sequences    subject 6                    subjects 7, 8
-s2     serials 0-5                          serial 6                     serial 7
-s3     ``i // 5 not in (3, 7, 11, 15, 19)``  ``i // 5 in (3, 19)``        ``i // 5 in (7, 11, 15)``
-=====  ===================================  ===========================  ==========================
+=====  ====================================  ============================  =========================
+setup  train                                 val                           test
+=====  ====================================  ============================  =========================
+s0     subjects 0-9, ``i % 5 != 4``          subjects 0-1, ``i % 5 == 4``  subjects 2-9,
+                                                                           ``i % 5 == 4``
+s1     subjects 0-5 and 9, all sequences     subject 6                     subjects 7, 8
+s2     serials 0-5                           serial 6                      serial 7
+s3     ``i // 5 not in (3, 7, 11, 15, 19)``  ``i // 5 in (3, 19)``         ``i // 5 in (7, 11, 15)``
+=====  ====================================  ============================  =========================
 
 Unlisted dimensions use everything (10 subjects, 8 serials, 100 sequences).
 
@@ -34,9 +35,9 @@ from __future__ import annotations
 import bisect
 import logging
 import os
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import yaml
 
@@ -139,7 +140,8 @@ def normalise_setup(setup: str, subset: str) -> tuple[str, str]:
     s = str(setup).strip().lower()
     t = str(subset).strip().lower()
     if s not in SETUPS:
-        raise ConfigError(f"DexYCB setup must be one of {', '.join(SETUPS)} (any case), got {setup!r}")
+        raise ConfigError(f"DexYCB setup must be one of {', '.join(SETUPS)} (any case), "
+                          f"got {setup!r}")
     if t not in SUBSETS:
         raise ConfigError(f"DexYCB subset must be one of {', '.join(SUBSETS)}, got {subset!r}")
     return s, t
@@ -201,14 +203,15 @@ def load_yaml(path: str | os.PathLike, what: str = "YAML file"):
     """Read a DexYCB YAML file; DatasetError naming the file if it is missing or unparsable."""
     path = Path(path)
     try:
-        with open(path, "r", encoding="utf-8") as fh:
+        with open(path, encoding="utf-8") as fh:
             return yaml.load(fh, Loader=_MetaLoader)  # noqa: S506 - a SafeLoader subclass
     except FileNotFoundError:
         raise DatasetError(f"{path}: {what} not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{path}: cannot read {what} ({exc})") from exc
     except yaml.YAMLError as exc:
-        raise DatasetError(f"{path}: {what} is not valid YAML ({str(exc).splitlines()[0]})") from exc
+        raise DatasetError(
+            f"{path}: {what} is not valid YAML ({str(exc).splitlines()[0]})") from exc
 
 
 @dataclass(frozen=True)
@@ -282,7 +285,8 @@ def read_sequence_meta(dexycb_root: str | os.PathLike, subject: str, sequence: s
     if not ycb_ids or any(y not in YCB_CLASSES for y in ycb_ids):
         raise DatasetError(f"{where}: ycb_ids {list(ycb_ids)} are not DexYCB class ids 1-21")
     if not 0 <= grasp < len(ycb_ids):
-        raise DatasetError(f"{where}: ycb_grasp_ind {grasp} out of range for {len(ycb_ids)} objects")
+        raise DatasetError(
+            f"{where}: ycb_grasp_ind {grasp} out of range for {len(ycb_ids)} objects")
     if not sides or sides[0] not in ("right", "left"):
         raise DatasetError(f"{where}: mano_sides must be ['right'] or ['left'], got {sides!r}")
     if not calib or not str(calib[0]):

@@ -273,10 +273,11 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
     # robustly. A slip that lands on a front face (a part inside another part, a sheet in
     # front of a surface) goes undetected: against robust traversal throughout, at most 2
     # of ~5.7 M counts differ on the benchmark meshes and the bad triangles never do
-    # (bench/bench_double_sided_ab.py --vs-robust; tests/test_geometry_double_sided.py). A view whose rays legitimately see many back
-    # faces (an open mesh seen through its holes) would pay twice, so after a view with more
-    # than DOUBLE_SIDED_ROBUST_SWITCH of its hits on back faces the next view is cast
-    # robustly throughout. The open3d backend has one traversal and casts everything once.
+    # (bench/bench_double_sided_ab.py --vs-robust; tests/test_geometry_double_sided.py).
+    # A view whose rays legitimately see many back faces (an open mesh seen through its
+    # holes) would pay twice, so after a view with more than DOUBLE_SIDED_ROBUST_SWITCH of
+    # its hits on back faces the next view is cast robustly throughout. The open3d backend
+    # has one traversal and casts everything once.
     fast = _make_caster(config.backend, vn, f, robust=traversal == "robust")
     robust = _LazyCaster(vn, f) if isinstance(fast, _EmbreeCaster) and traversal != "robust" \
         else None

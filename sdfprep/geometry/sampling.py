@@ -33,8 +33,8 @@ from ..tolerances import (
     UNIFORM_CUBE_HALF,
     UNIFORM_POINTS_PER_MESH,
 )
-from .mesh import triangle_areas
 from .distance import spatial_order
+from .mesh import triangle_areas
 from .signed import MeshSDF
 
 #: Values of :attr:`SdfSamples.source_mesh`.
@@ -127,7 +127,8 @@ def joint_normalisation(hand_vertices, object_vertices, buffer: float = NORMALIS
     buffer : float
         Radius factor (1.03).
     """
-    allv = np.vstack([np.asarray(hand_vertices, np.float64), np.asarray(object_vertices, np.float64)])
+    allv = np.vstack([np.asarray(hand_vertices, np.float64),
+                      np.asarray(object_vertices, np.float64)])
     centre = 0.5 * (allv.min(axis=0) + allv.max(axis=0))
     radius = float(np.linalg.norm(allv - centre, axis=1).max()) * buffer
     if not radius > 0:

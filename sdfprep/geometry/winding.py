@@ -261,7 +261,7 @@ class PatchedWinding:
         # also at pinch vertices shared by two holes. Any such split patches correctly: the
         # patches' boundary is the reverse of the mesh's boundary either way.
         outgoing: dict[int, list[int]] = {}
-        for u, w_ in zip(ba.tolist(), bb.tolist()):
+        for u, w_ in zip(ba.tolist(), bb.tolist(), strict=True):
             outgoing.setdefault(u, []).append(w_)
         indeg = np.bincount(bb, minlength=n)
         outdeg = np.bincount(ba, minlength=n)

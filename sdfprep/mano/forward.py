@@ -65,7 +65,8 @@ def rodrigues(axisang) -> np.ndarray:
     k = r / safe
     kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
     zero = np.zeros_like(kx)
-    K = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], axis=-1).reshape(r.shape[:-1] + (3, 3))
+    K = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero],
+                 axis=-1).reshape(r.shape[:-1] + (3, 3))
     th = theta[..., None]
     eye = np.eye(3)
     R = eye + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)

@@ -115,7 +115,7 @@ def close_wrist(faces, vertices=None) -> np.ndarray:
     loops = find_boundary_loops(f)
     if len(loops) != 1:
         raise MeshError(f"expected exactly one boundary loop (the wrist), found {len(loops)} "
-                        f"(lengths {[len(l) for l in loops]})")
+                        f"(lengths {[len(boundary) for boundary in loops]})")
     loop = loops[0]
     if f.shape[0] == NUM_FACES and len(loop) != WRIST_LOOP_LEN:
         logger.warning("MANO-sized mesh has a %d-vertex boundary loop (expected %d)",

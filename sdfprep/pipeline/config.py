@@ -83,7 +83,8 @@ class BuildConfig:
         if self.shard_size < 1:
             raise ConfigError(f"shard size must be >= 1, got {self.shard_size}")
         if self.compression not in COMPRESSIONS:
-            raise ConfigError(f"compression must be one of {COMPRESSIONS}, got {self.compression!r}")
+            raise ConfigError(
+                f"compression must be one of {COMPRESSIONS}, got {self.compression!r}")
         if not 1 <= self.compression_level <= 9:
             raise ConfigError(f"compression level must be 1-9, got {self.compression_level}")
         if self.precision not in PRECISIONS:
@@ -93,7 +94,8 @@ class BuildConfig:
         if self.contact_threshold is not None and self.contact_threshold < 0:
             raise ConfigError("contact threshold must be >= 0 metres")
         if not 0.0 <= self.min_inside_fraction < 1.0:
-            raise ConfigError(f"min_inside_fraction must be in [0, 1), got {self.min_inside_fraction}")
+            raise ConfigError(
+                f"min_inside_fraction must be in [0, 1), got {self.min_inside_fraction}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -101,7 +103,7 @@ class BuildConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "BuildConfig":
+    def from_dict(cls, d: dict) -> BuildConfig:
         d = dict(d)
         sampling = SamplingConfig(**{**d.pop("sampling"),})
         double_sided = DoubleSidedConfig(**d.pop("double_sided"))

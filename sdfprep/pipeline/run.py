@@ -24,9 +24,9 @@ import concurrent.futures as cf
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -298,9 +298,10 @@ def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
             elif s["status"] == "failed":
                 failures.append((s["id"], s["reason"]))
     kept = cols["status"].count("kept")
-    radii = np.array([r for r, st in zip(cols["inside_radius"], cols["status"])
+    radii = np.array([r for r, st in zip(cols["inside_radius"], cols["status"], strict=True)
                       if st == "kept" and r], float)
-    scale = scale_summary(radii, np.array([r for r, st in zip(cols["mesh_radius"], cols["status"])
+    scale = scale_summary(radii, np.array([r for r, st in zip(cols["mesh_radius"], cols["status"],
+                                                              strict=True)
                                            if st == "kept" and r], float))
     manifest = {
         "filter_chain": filter_chain(len(cols["id"]), rejected, len(failures)),

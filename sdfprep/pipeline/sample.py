@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..datasets.base import HandObjectSample
 from ..geometry.contact import contact_measures
 from ..geometry.double_sided import DoubleSidedCache, DoubleSidedResult
 from ..geometry.sampling import NOISE_UNIFORM, SOURCE_HAND, SOURCE_OBJECT, sample_sdf
 from ..geometry.signed import MeshSDF
-from ..datasets.base import HandObjectSample
 from .config import BuildConfig, sample_seed
 
 log = logging.getLogger(__name__)

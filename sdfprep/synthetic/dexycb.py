@@ -46,9 +46,9 @@ import io
 import logging
 import os
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -467,7 +467,7 @@ def write_synthetic_dexycb(root, frames_per_sequence: int = 2, seed: int = 0, *,
         betas = rng.normal(0.0, 0.6, 10)
         betas_by_subject[s_name] = betas
         calib_names = {side: f"{date}_135042_{tag}_{side}" for side in ("right", "left")}
-        for side, cname in calib_names.items():
+        for _side, cname in calib_names.items():
             cd = calib / f"mano_{cname}"
             cd.mkdir(parents=True, exist_ok=True)
             (cd / "mano.yml").write_text(yaml.safe_dump({"betas": [float(b) for b in betas]},
@@ -489,7 +489,8 @@ def write_synthetic_dexycb(root, frames_per_sequence: int = 2, seed: int = 0, *,
             ycb_ids = tuple(sorted([g] + others))
             gi = ycb_ids.index(g)
             side = block_side[block]
-            nf = frames_per_sequence + (int(rng.integers(0, extra_frames + 1)) if extra_frames else 0)
+            nf = frames_per_sequence + (int(rng.integers(0, extra_frames + 1))
+                                        if extra_frames else 0)
             info = SyntheticSequence(s_name, seq, q, block, side, nf, ycb_ids, gi,
                                      calib_names[side])
             seq_info[(s_name, seq)] = info

@@ -55,13 +55,17 @@ SYNTHETIC_STORED_SHAPE_COMPS = 20
 _WRIST = np.array([0.095, 0.006, 0.006])
 _FINGERS = {  # native chain start joint -> data
     "index": dict(joint0=1, rings=15, radius=0.0085, pts=[
-        (0.008, 0.002, 0.027), (-0.025, 0.005, 0.029), (-0.047, 0.004, 0.029), (-0.069, 0.003, 0.029)]),
+        (0.008, 0.002, 0.027), (-0.025, 0.005, 0.029),
+        (-0.047, 0.004, 0.029), (-0.069, 0.003, 0.029)]),
     "middle": dict(joint0=4, rings=16, radius=0.0090, pts=[
-        (0.001, 0.005, 0.003), (-0.030, 0.007, -0.002), (-0.054, 0.006, -0.006), (-0.077, 0.004, -0.009)]),
+        (0.001, 0.005, 0.003), (-0.030, 0.007, -0.002),
+        (-0.054, 0.006, -0.006), (-0.077, 0.004, -0.009)]),
     "ring": dict(joint0=10, rings=15, radius=0.0082, pts=[
-        (0.014, 0.002, -0.020), (-0.014, 0.004, -0.026), (-0.038, 0.003, -0.032), (-0.060, 0.002, -0.037)]),
+        (0.014, 0.002, -0.020), (-0.014, 0.004, -0.026),
+        (-0.038, 0.003, -0.032), (-0.060, 0.002, -0.037)]),
     "pinky": dict(joint0=7, rings=12, radius=0.0072, pts=[
-        (0.027, -0.003, -0.037), (0.009, -0.003, -0.049), (-0.007, -0.004, -0.058), (-0.024, -0.005, -0.066)]),
+        (0.027, -0.003, -0.037), (0.009, -0.003, -0.049),
+        (-0.007, -0.004, -0.058), (-0.024, -0.005, -0.066)]),
 }
 _FINGER_ORDER = ("index", "middle", "ring", "pinky")  # +z to -z across the palm
 _THUMB_RINGS = 10
@@ -76,7 +80,8 @@ _THUMB_HOLE_RING = 1  # hole between palm rings 1 and 2 (ring 0 is the wrist)
 _THUMB_HOLE_COLS = (29, 30, 31)  # quads starting at these ring positions
 _WRIST_HALF = (0.028, 0.017)  # half width (z), half thickness (y)
 _KNUCKLE_HALF_THICK = 0.0115
-_TIP_IDS_R = dict(zip(("thumb", "index", "middle", "ring", "pinky"), TIP_VERTEX_IDS["right"]))
+_TIP_IDS_R = dict(zip(("thumb", "index", "middle", "ring", "pinky"), TIP_VERTEX_IDS["right"],
+                      strict=True))
 _SIGMOID_WIDTH = 0.0025  # m, skinning blend half-width across a joint
 
 
@@ -211,7 +216,7 @@ def _ring_positions(cum, n):
     for k in np.argsort(-(share - counts))[: extra - counts.sum()]:
         counts[k] += 1
     out = list(fixed)
-    for (a, b), c in zip(spans, counts):
+    for (a, b), c in zip(spans, counts, strict=True):
         out.extend(a + (b - a) * (np.arange(1, c + 1) / (c + 1)))
     return sorted(out)
 
@@ -319,7 +324,7 @@ def _build_right_mesh():
     n_out = _unit(newell)
     cmc = hc + 0.010 * n_out
     tpts = [cmc]
-    for dvec, ln in zip(_THUMB_DIRS, _THUMB_LENGTHS):
+    for dvec, ln in zip(_THUMB_DIRS, _THUMB_LENGTHS, strict=True):
         tpts.append(tpts[-1] + ln * _unit(dvec))
     tpts = np.array(tpts)
     _, _, tcum = _polyline_point(tpts, 0.0)
@@ -416,12 +421,13 @@ def _smooth_fields(verts, n, rng, amp):
     c = verts.mean(axis=0)
     q = (verts - c) / 0.1
     feats = np.stack([np.ones(len(q)), q[:, 0], q[:, 1], q[:, 2], q[:, 0] ** 2, q[:, 1] ** 2,
-                      q[:, 2] ** 2, q[:, 0] * q[:, 1], q[:, 1] * q[:, 2], q[:, 0] * q[:, 2]], axis=1)
+                      q[:, 2] ** 2, q[:, 0] * q[:, 1], q[:, 1] * q[:, 2], q[:, 0] * q[:, 2]],
+                     axis=1)
     coef = rng.normal(size=(feats.shape[1], 3, n)) * amp
     return np.einsum("vf,fcn->vcn", feats, coef)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _right_arrays():
     verts0, faces0, meta = _build_right_mesh()
     order = _permutation(meta["tip_vertex"])
@@ -665,7 +671,7 @@ def write_synthetic_mano(folder, chumpy_format: bool = True) -> tuple[Path, Path
     return out[0], out[1]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _posed_mesh(side):
     from ..mano.forward import mano_forward
     from ..mano.model import model_from_dict

@@ -87,6 +87,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..datasets.obman import (
+    CAM_EXTR,
+    CAM_EXTR4,
+    OBMAN_INTRINSICS,
+    STORED_SHAPENET_PREFIX,
+    ObManConfig,
+)
+from ..datasets.shapenet import OBMAN_SYNSETS
 from .shapes import (
     box,
     cylinder,
@@ -102,14 +110,6 @@ from .shapes import (
     torus,
     triangulate,
 )
-from ..datasets.obman import (
-    CAM_EXTR,
-    CAM_EXTR4,
-    OBMAN_INTRINSICS,
-    STORED_SHAPENET_PREFIX,
-    ObManConfig,
-)
-from ..datasets.shapenet import OBMAN_SYNSETS
 
 logger = logging.getLogger(__name__)
 
@@ -256,7 +256,8 @@ def _model_parts(name: str) -> list[_Part]:
         y = -0.5 + t
         r = np.where(y < 0.15, 0.18, 0.18 - 0.11 * np.clip((y - 0.15) / 0.15, 0, 1))
         r = r * (1.0 - 0.05 * np.cos(12 * np.pi * t))
-        prof = [(0.0, -0.5)] + [(float(a), float(b)) for a, b in zip(r, y)] + [(0.0, 0.5)]
+        prof = ([(0.0, -0.5)] + [(float(a), float(b)) for a, b in zip(r, y, strict=True)]
+                + [(0.0, 0.5)])
         v, p = revolve(prof, 96)
         tris = [tuple(t) for t in triangulate(orient_outward(v, p))]
         return [_part("bottle", v, tris, "mixed", rng, twin_vertices="per_face")]
@@ -370,7 +371,7 @@ def _camera_parts(rng: np.random.Generator) -> list[_Part]:
             rng.choice(["first", "last", "mixed"]))
         p.set_doubling(mode, rng)
         p.twin_vertices = str(rng.choice(["same", "duplicate", "per_face"]))
-        twins += sum(len(q) - 2 for q, d in zip(p.polys, p.doubled) if d)
+        twins += sum(len(q) - 2 for q, d in zip(p.polys, p.doubled, strict=True) if d)
     single.sort()
     chosen = rng.choice(single, size=18, replace=False)
     for k in chosen[:8]:  # flipped faces
@@ -513,7 +514,7 @@ def _build_obj(parts: list[_Part]) -> _Built:
             n_groups += 1
         lines += [v_lines[i] for i in rows]
         lines += [vt_lines[i] for i in rows]
-        lines += [(vn_neg if ng else vn_lines)[i] for i, ng in zip(rows, neg)]
+        lines += [(vn_neg if ng else vn_lines)[i] for i, ng in zip(rows, neg, strict=True)]
         lines += ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in poly)
                   for poly in polys_global]
         file_v.append(v_vals[rows])
@@ -533,7 +534,7 @@ def _build_obj(parts: list[_Part]) -> _Built:
     return _Built("\n".join(lines) + "\n", *arrays, twins, flips, len(parts))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _built(name: str) -> _Built:
     if name not in _MODELS:
         raise KeyError(f"unknown synthetic model {name!r}; choose from {MODEL_NAMES}")
@@ -730,7 +731,8 @@ def _splat(layers):
     ui = (ui[:, None, :] + offs[None]).reshape(-1, 2)
     z = np.repeat(z, 4)
     lab = np.repeat(lab, 4)
-    ok = (ui[:, 0] >= 0) & (ui[:, 0] < IMAGE_SIZE) & (ui[:, 1] >= 0) & (ui[:, 1] < IMAGE_SIZE) & (z > 0)
+    ok = ((ui[:, 0] >= 0) & (ui[:, 0] < IMAGE_SIZE) & (ui[:, 1] >= 0) & (ui[:, 1] < IMAGE_SIZE)
+          & (z > 0))
     pix = ui[ok, 1] * IMAGE_SIZE + ui[ok, 0]
     z, lab = z[ok], lab[ok]
     order = np.lexsort((z, pix))  # by pixel, nearest first
@@ -985,7 +987,8 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
                           "obj_depth_max": float(obj_v[:, 2].min())}
 
         # ---- meta (Blender frame, real key set and types)
-        coords_2d = (hand_j[:, :2] / hand_j[:, 2:]) * OBMAN_INTRINSICS[0, 0] + OBMAN_INTRINSICS[:2, 2]
+        coords_2d = ((hand_j[:, :2] / hand_j[:, 2:]) * OBMAN_INTRINSICS[0, 0]
+                     + OBMAN_INTRINSICS[:2, 2])
         art = pca_to_axisang(model, np.concatenate([np.zeros(3), pca]), flat_hand_mean=True)[3:]
         R_obj_hand = R_o.T @ R_g  # [synthetic] "GraspIt" frame = the object's model frame
         hand_trans = R_o.T @ (t_cv - c) / s
@@ -998,7 +1001,8 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
             "coords_2d": coords_2d.astype(np.float32),
             "verts_3d": (hand_v @ CAM_EXTR.T).astype(np.float32),
             "affine_transform": affine,
-            "obj_path": f"{STORED_SHAPENET_PREFIX}/{class_id}/{model_id}/models/model_normalized.obj",
+            "obj_path": (f"{STORED_SHAPENET_PREFIX}/{class_id}/{model_id}"
+                         "/models/model_normalized.obj"),
             "obj_scale": s,
             "class_id": class_id,
             "sample_id": model_id,

@@ -59,7 +59,7 @@ def revolve(profile, n_seg: int) -> tuple[np.ndarray, list[tuple[int, ...]]]:
             verts.extend((r * np.cos(a), y, -r * np.sin(a)) for a in ang)
             rings.append(list(range(start, start + n_seg)))
     polys = []
-    for a, b in zip(rings[:-1], rings[1:]):
+    for a, b in zip(rings[:-1], rings[1:], strict=True):
         for j in range(n_seg):
             j1 = (j + 1) % n_seg
             if len(a) == 1:

@@ -101,7 +101,8 @@ def resolve_source(source) -> SampleIndex:
         pos = {idx: k for k, idx in enumerate(order)}
         cols = m["samples"]
         shard, row, ids = [], [], []
-        for sid, st, sh, r in zip(cols["id"], cols["status"], cols["shard"], cols["row"]):
+        for sid, st, sh, r in zip(cols["id"], cols["status"], cols["shard"], cols["row"],
+                                  strict=True):
             if st != "kept":
                 continue
             if sh not in pos:
@@ -275,5 +276,5 @@ def cyclic_window(reader: ShardReader, k: int, start: int, stop: int, offset: in
     parts = reader.rows(k, a, a + first, labels)
     if first < n:
         rest = reader.rows(k, start, start + n - first, labels)
-        parts = [np.concatenate([p, q]) for p, q in zip(parts, rest)]
+        parts = [np.concatenate([p, q]) for p, q in zip(parts, rest, strict=True)]
     return parts[0], (parts[1] if labels else None)
