@@ -64,14 +64,26 @@ def test_uniform_points_fill_the_normalised_cube(samples):
 
 
 def test_noise_levels_match_sigmas(samples):
-    """Perturbation distance to the source triangle's plane ~ |N(0, sigma)| (normalised)."""
+    """Each perturbation's component along its source triangle's normal is N(0, sigma^2)
+    exactly (the unperturbed point lies on that triangle), for both meshes and both levels:
+    sigma = sqrt(0.005) and sqrt(0.0005) normalised units (the reference's variances)."""
+    from scipy import stats
+
+    hv, hf, ov, of = pair()
     r = samples.normalisation.radius
-    for level, sigma in ((NOISE_WIDE, 0.0707), (NOISE_NARROW, 0.02236)):
-        sel = (samples.noise_level == level) & (samples.source_mesh == 0)
-        d = np.abs(samples.sdf_hand[sel]) / r
-        # the distance to the surface is at most the perturbation length, and about |N|
-        assert np.median(d) < sigma
-        assert np.median(d) > 0.3 * sigma
+    for source, (v, f) in ((0, (hv, hf)), (1, (ov, of))):
+        v, f = np.asarray(v, np.float64), np.asarray(f, np.int64)
+        for level, variance in ((NOISE_WIDE, 0.005), (NOISE_NARROW, 0.0005)):
+            sel = (samples.noise_level == level) & (samples.source_mesh == source)
+            tri = v[f[samples.source_triangle[sel]]]
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            z = np.einsum("ij,ij->i", n, samples.points[sel] - tri[:, 0]) / r
+            sigma = np.sqrt(variance)
+            # 9,400 draws: the sample std is within ~1 % of sigma (3.5 standard errors here)
+            assert abs(z.std() / sigma - 1.0) < 0.025, (source, level, z.std(), sigma)
+            assert abs(z.mean()) < 4 * sigma / np.sqrt(len(z))
+            assert stats.kstest(z / sigma, "norm").pvalue > 1e-4
 
 
 def test_sdf_in_metres_and_consistent_with_signed_distance(samples):

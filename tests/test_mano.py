@@ -283,6 +283,29 @@ def test_forward_matches_smplx(smplx_layers, models, side, flat):
     np.testing.assert_allclose(ours.full_pose, full)
 
 
+@pytest.mark.parametrize("side", SIDES)
+@pytest.mark.parametrize("flat", [True, False])
+@pytest.mark.parametrize("ncomps", [6, 12])
+def test_pca_pose_matches_smplx_own_pca_path(clean_mano_dir, models, side, flat, ncomps):
+    """smplx's own PCA path (use_pca=True) is the independent reference for the PCA step
+    (feeding smplx sdfprep's own pca_to_axisang would check that step against itself)."""
+    smplx = pytest.importorskip("smplx")
+    torch = pytest.importorskip("torch")
+    layer = smplx.MANO(model_path=str(clean_mano_dir), is_rhand=side == "right", use_pca=True,
+                       num_pca_comps=ncomps, flat_hand_mean=flat, num_betas=10,
+                       dtype=torch.float64, batch_size=4)
+    rng = np.random.default_rng(11 + ncomps + flat + 2 * (side == "left"))
+    pose = random_pose(rng, 4, ncomps)
+    betas = rng.normal(size=(4, 10))
+    trans = rng.normal(size=(4, 3)) * 0.1
+    ours = mano_forward(models[side], pose, betas, trans, pose_format="pca",
+                        flat_hand_mean=flat)
+    with torch.no_grad():
+        out = layer(betas=torch.from_numpy(betas), global_orient=torch.from_numpy(pose[:, :3]),
+                    hand_pose=torch.from_numpy(pose[:, 3:]), transl=torch.from_numpy(trans))
+    assert np.abs(out.vertices.numpy() - ours.vertices).max() < 1e-6
+
+
 def test_axisang_and_pca_agree(right_model):
     rng = np.random.default_rng(3)
     pose = random_pose(rng, 3, 12)
