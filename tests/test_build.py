@@ -146,6 +146,14 @@ def test_stats_plot(built, tmp_path):
     out, *_ = built
     plot_stats(compute_stats(out), tmp_path / "stats.png")
     assert (tmp_path / "stats.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from PIL import Image
+
+    img = np.asarray(Image.open(tmp_path / "stats.png").convert("L"), np.float64)
+    assert img.shape[0] > 200 and img.shape[1] > 400
+    # both halves (SDF histograms, rejections) hold drawn data, not an empty canvas
+    left, right = img[:, : img.shape[1] // 2], img[:, img.shape[1] // 2:]
+    for half in (left, right):
+        assert (half < 200).mean() > 0.01
 
 
 def test_resume_rebuilds_only_broken_shards(built, tmp_path):

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfprep.datasets.dexycb import DexYCBReader, count_filters
+from sdfprep.datasets.dexycb import CONTACT_RULES, DexYCBReader, count_filters
 from sdfprep.datasets.obman import ObManReader
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.pipeline.config import BuildConfig
@@ -200,21 +200,44 @@ class EveryFifthReader(DexYCBReader):
 
 
 @pytest.fixture(scope="module")
-def dexycb_build(dexycb_small, tmp_path_factory):
-    out = tmp_path_factory.mktemp("dexycb_e2e") / "out"
-    reader = EveryFifthReader(small_reader(dexycb_small, subset="train").config)
-    ids = reader.sample_ids()
-    cfg = BuildConfig(shard_size=12, double_sided=FAST, contact_threshold=0.005,
-                      contact_rule="mesh")
-    report = run_build(reader, cfg, out, workers=2,
-                       reader_options={"sides": ["right"], "strict": False})
-    return dexycb_small, reader, ids, report, out
+def dexycb_builds(dexycb_small, tmp_path_factory):
+    """``get(rule)``: the build of the same samples with a 5 mm contact filter by ``rule``
+    (built on first use, once per module)."""
+    builds = {}
+
+    def get(rule):
+        if rule not in builds:
+            out = tmp_path_factory.mktemp(f"dexycb_e2e_{rule}") / "out"
+            reader = EveryFifthReader(small_reader(dexycb_small, subset="train").config)
+            cfg = BuildConfig(shard_size=12, double_sided=FAST, contact_threshold=0.005,
+                              contact_rule=rule)
+            report = run_build(reader, cfg, out, workers=2,
+                               reader_options={"sides": ["right"], "strict": False})
+            builds[rule] = dexycb_small, reader, reader.sample_ids(), report, out
+        return builds[rule]
+
+    return get
 
 
-def test_dexycb_filter_counts_match_dry_run(dexycb_build):
-    tree, reader, ids, report, out = dexycb_build
-    dry = count_filters(reader, contact_rule="mesh", threshold=0.005, sample_ids=ids)
+@pytest.fixture(scope="module")
+def dexycb_build(dexycb_builds):
+    return dexycb_builds("mesh")
+
+
+def contact_records(out):
+    """Per sample id, the build's contact measures (shard records' ``contact``: mesh and
+    vertex distance in metres, intersecting, the two penetration depths), None for samples
+    rejected before the contact test."""
+    return {s["id"]: s["contact"] for p in sorted((Path(out) / "shards").glob("shard-*.json"))
+            for s in json.loads(p.read_text())["samples"]}
+
+
+@pytest.mark.parametrize("rule", CONTACT_RULES)
+def test_dexycb_filter_counts_match_dry_run(dexycb_builds, rule):
+    tree, reader, ids, report, out = dexycb_builds(rule)
+    dry = count_filters(reader, contact_rule=rule, threshold=0.005, sample_ids=ids)
     st = status_of(out)
+    measured = contact_records(out)
     key = {"side": "side", "invalid": "invalid_frame", "no_contact": "no_contact"}
     for s in dry.samples:
         status, reason, _, _ = st[s.sample_id]
@@ -222,6 +245,10 @@ def test_dexycb_filter_counts_match_dry_run(dexycb_build):
             assert status == "kept", (s, reason)
         else:
             assert status == "rejected" and reason.startswith(key[s.status]), (s, reason)
+        if s.status in ("kept", "no_contact"):  # the build's own measurement, bit for bit
+            assert measured[s.sample_id][:2] == [s.mesh_distance, s.vertex_distance], s
+        else:
+            assert measured[s.sample_id] is None, s
     chain = dict(manifest(out)["filter_chain"])
     assert {s.status for s in dry.samples} == {"kept", "side", "invalid", "no_contact"}
     assert chain["input samples"] == dry.raw

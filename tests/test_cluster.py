@@ -165,7 +165,8 @@ def test_dask_driver_killed_and_rerun(cluster, toy_reference, tmp_path):
     # would be harmless, see test below, but the reuse count would vary)
     wait_idle(target)
     report = run_build(ToyReader(n=N), CFG, target, scheduler=cluster.scheduler_address)
-    assert report.shards_reused >= 1 and report.failed == 0
+    # some shards were finished by the dead driver, and some were left for the new one
+    assert report.shards_reused >= 1 and report.shards_built >= 1 and report.failed == 0
     assert_accounted(target, ToyReader(n=N).sample_ids())
     assert content_hashes(target) == toy_reference
 

@@ -183,11 +183,12 @@ def test_distances_match_generator(reader, dexycb_small):
         r = reader.ref(sid)
         e = dexycb_small.entry(r.subject, r.sequence, r.serial, r.frame)
         d = reader.hand_object_distances(sid)
-        assert d["mesh_distance"] == pytest.approx(e.mesh_distance, abs=2e-6), kind
-        assert d["vertex_distance"] == pytest.approx(e.vertex_distance, abs=1e-9), kind
-        assert d["vertex_distance"] >= d["mesh_distance"] - 1e-9
+        assert d.mesh_distance == pytest.approx(e.mesh_distance, abs=2e-6), kind
+        assert d.vertex_distance == pytest.approx(e.vertex_distance, abs=1e-9), kind
+        assert d.vertex_distance >= d.mesh_distance - 1e-9
+        assert not d.intersecting, kind
         if kind == "mesh_only":
-            assert d["mesh_distance"] <= 0.005 < d["vertex_distance"]
+            assert d.mesh_distance <= 0.005 < d.vertex_distance
 
 
 # ----------------------------------------------------------------------------- filters

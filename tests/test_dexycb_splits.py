@@ -11,8 +11,8 @@ import os
 import pytest
 import yaml
 
-from sdfprep.datasets import dexycb_splits as ds
 from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader
+from sdfprep.datasets.dexycb import splits as ds
 from sdfprep.errors import ConfigError, DatasetError
 
 SUBJECTS = [

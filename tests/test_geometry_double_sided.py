@@ -72,12 +72,21 @@ def test_thresholds_apply():
     assert not r.rejected
 
 
-def test_backends_agree():
-    v, f = fx.mug()
+@pytest.mark.parametrize("mesh", ["mug", "bowl", "open sphere"])
+def test_backends_agree(mesh):
+    """Embree (fast rays, robust re-casts) and open3d agree, also on open meshes whose
+    insides are seen through their holes (where bad triangles exist)."""
+    v, f = {"mug": fx.mug, "bowl": bowl, "open sphere": fx.open_sphere}[mesh]()
     a = double_sided_test(v, f, DoubleSidedConfig(views=10, resolution=100, backend="embree"))
     b = double_sided_test(v, f, DoubleSidedConfig(views=10, resolution=100, backend="open3d"))
     assert abs(a.observations - b.observations) <= 1e-3 * a.observations
-    assert a.bad_triangles == b.bad_triangles == 0
+    assert abs(a.wrong_observations - b.wrong_observations) <= 1e-3 * a.observations
+    assert abs(a.bad_triangles - b.bad_triangles) <= 0.01 * len(f)
+    assert a.rejected == b.rejected
+    if mesh == "mug":
+        assert a.bad_triangles == b.bad_triangles == 0
+    else:
+        assert a.bad_triangles > 0.05 * len(f)
 
 
 def test_cache_by_content(tmp_path):

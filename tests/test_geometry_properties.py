@@ -35,11 +35,30 @@ def test_closest_point_on_a_triangle_matches_libigl(c):
 
 @given(ext=arrays(np.float64, 3, elements=st.floats(0.05, 2.0)),
        centre=arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)),
+       quat=arrays(np.float64, 4, elements=st.floats(-1.0, 1.0)),
+       stored=st.sampled_from(["single", "doubled", "flipped"]),
        seed=st.integers(0, 2**31 - 1))
-@settings(max_examples=25, deadline=None)
-def test_random_boxes_exact_sdf(ext, centre, seed):
-    v, f = fx.box(tuple(ext), tuple(centre))
-    p = centre + fx.rng(seed).uniform(-1.5, 1.5, (500, 3)) * ext
+@settings(max_examples=60, deadline=None)
+def test_random_boxes_exact_sdf(ext, centre, quat, stored, seed):
+    """Boxes of any size, position and orientation, stored single-sided, with every triangle
+    doubled (ShapeNet's two-sided faces) or with a flipped face: the exact analytic SDF."""
+    assume(np.linalg.norm(quat) > 1e-3)
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_quat(quat / np.linalg.norm(quat)).as_matrix()
+    v0, f = fx.box(tuple(ext))
+    v = v0 @ R.T + centre
+    g = fx.rng(seed)
+    if stored == "doubled":
+        v = np.vstack([v, v])
+        twins = f[:, ::-1] + len(v0)
+        f = np.vstack([f, twins])[g.permutation(2 * len(f))]
+    elif stored == "flipped":
+        f = f.copy()
+        k = g.integers(len(f))
+        f[k] = f[k, ::-1]
+    local = g.uniform(-1.5, 1.5, (500, 3)) * ext
+    p = local @ R.T + centre
     d = signed_distance(v, f, p)
-    ref = fx.box_sdf(p, tuple(ext), tuple(centre))
-    assert np.max(np.abs(d - ref)) <= 1e-6 * np.linalg.norm(ext)
+    ref = fx.box_sdf(local, tuple(ext))
+    assert np.max(np.abs(d - ref)) <= 1e-9 * np.linalg.norm(ext) + 1e-12

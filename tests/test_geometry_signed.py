@@ -71,8 +71,19 @@ def test_open_mesh_against_libigl():
     res, _, w = check_against_libigl(v, f, p, "patched_winding")
     # fractional winding numbers exist near the holes, and the rule is w > 0.5
     assert ((w > 0.05) & (w < 0.95)).any()
-    # patched winding numbers are exact, not only their sign
-    assert np.max(np.abs(res.winding - w)) < 1e-2
+    assert_patched_winding_exact_where_it_decides(res.winding, w)
+
+
+def assert_patched_winding_exact_where_it_decides(ours, exact):
+    """The patched method is exact (to round-off) within its margin of the 0.5 threshold,
+    where every patch is evaluated exactly; elsewhere far patches use their dipole term, whose
+    error must stay far below the margin so that the sign is exact (measured ~1.4e-3)."""
+    from sdfprep.geometry.winding import PatchedWinding
+
+    near = np.abs(ours - 0.5) < PatchedWinding.MARGIN
+    assert near.any()
+    assert np.max(np.abs(ours[near] - exact[near])) < 1e-9
+    assert np.max(np.abs(ours - exact)) < 0.1 * PatchedWinding.MARGIN
 
 
 def test_open_mesh_with_many_small_holes_and_pinch_vertices():
@@ -81,7 +92,7 @@ def test_open_mesh_with_many_small_holes_and_pinch_vertices():
     keep = fx.rng(30).random(len(f)) > 0.03
     p = fx.deepsdf_points(v, f[keep], seed=31)
     res, _, w = check_against_libigl(v, f[keep], p, "patched_winding")
-    assert np.max(np.abs(res.winding - w)) < 1e-2
+    assert_patched_winding_exact_where_it_decides(res.winding, w)
 
 
 def test_non_manifold_open_mesh_uses_fast_winding():

@@ -72,8 +72,23 @@ def _ascii_load_without_chumpy(data):
 
 
 def test_synthetic_is_deterministic():
-    assert synthetic_pickle_bytes("right") == synthetic_pickle_bytes("right")
-    assert synthetic_pickle_bytes("left", False) == synthetic_pickle_bytes("left", False)
+    """The same bytes in another interpreter (another hash seed), not only twice in this one."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = ("import hashlib\n"
+            "from sdfprep.synthetic.mano import synthetic_pickle_bytes\n"
+            "print(hashlib.sha256(synthetic_pickle_bytes('right')).hexdigest(),"
+            " hashlib.sha256(synthetic_pickle_bytes('left', False)).hexdigest())\n")
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True).stdout.split()
+    here = [hashlib.sha256(synthetic_pickle_bytes("right")).hexdigest(),
+            hashlib.sha256(synthetic_pickle_bytes("left", False)).hexdigest()]
+    assert out == here
+    assert here[0] != here[1]
 
 
 def test_synthetic_structure_matches_real_mano():

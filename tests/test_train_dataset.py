@@ -141,9 +141,15 @@ def test_label_options_scale_override_far_filter(build):
     np.testing.assert_allclose(b["hand_points"].numpy(),
                                a["hand_points"].numpy() * (7.018621123357809 / S), rtol=1e-5)
     near = HandObjectSDFDataset(build, augment=False, image=False, object_labels="nearest",
-                                label_clamp=None)
+                                label_clamp=None, return_indices=True)
     y = near[2]
     assert (y["obj_labels"] >= 0).all() and (y["hand_labels"] >= 0).all()
+    # each object point's label is the stored coarse part of its nearest hand triangle
+    blocks, _, _ = _stored(build, near, 2)
+    idx = y["obj_index"].numpy()
+    want = np.concatenate([blocks[2][1][idx[:500], 0], blocks[3][1][idx[500:], 0]])
+    np.testing.assert_array_equal(y["obj_labels"].numpy(), want.astype(np.int64))
+    assert len(np.unique(want)) >= 3  # several hand parts: not a constant
     tight = HandObjectSDFDataset(build, augment=False, image=False, far_filter=0.05)
     z = tight[2]
     r = float(z["norm_radius"])

@@ -12,6 +12,7 @@ import json
 from dataclasses import asdict, dataclass, field
 
 from ..errors import ConfigError
+from ..geometry.contact import CONTACT_RULES
 from ..geometry.double_sided import DoubleSidedConfig
 from ..geometry.sampling import SamplingConfig
 from ..shards import SHARD_FORMAT_VERSION
@@ -53,7 +54,9 @@ class BuildConfig:
     contact_threshold : float or None
         Reject samples whose hand-object distance exceeds this (metres); None = no filter.
     contact_rule : {"mesh", "vertex"}
-        Which distance the contact filter uses: mesh-to-mesh (python-fcl) or vertex-to-vertex.
+        Which distance the contact filter uses: mesh-to-mesh (python-fcl; 0 when one solid
+        contains the other) or vertex-to-vertex (:func:`sdfprep.geometry.contact.in_contact`,
+        the same decision as the DexYCB dry run).
     reject_double_sided : bool
         Drop samples whose object (or hand) fails the double-sided test.
     min_inside_fraction : float
@@ -89,8 +92,9 @@ class BuildConfig:
             raise ConfigError(f"compression level must be 1-9, got {self.compression_level}")
         if self.precision not in PRECISIONS:
             raise ConfigError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
-        if self.contact_rule not in ("mesh", "vertex"):
-            raise ConfigError(f"contact rule must be 'mesh' or 'vertex', got {self.contact_rule!r}")
+        if self.contact_rule not in CONTACT_RULES:
+            raise ConfigError(f"contact rule must be one of {CONTACT_RULES}, "
+                              f"got {self.contact_rule!r}")
         if self.contact_threshold is not None and self.contact_threshold < 0:
             raise ConfigError("contact threshold must be >= 0 metres")
         if not 0.0 <= self.min_inside_fraction < 1.0:

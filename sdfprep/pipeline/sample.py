@@ -100,14 +100,15 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
                     contact.penetration_depth, contact.object_penetration_depth],
         "twins_object": _twin_record(obj),
     }
-    if config.contact_threshold is not None:
-        d = contact.mesh_distance if config.contact_rule == "mesh" else contact.vertex_distance
-        if d > config.contact_threshold:
-            return SampleOutcome(
-                sample.sample_id, "rejected",
-                f"no_contact: {config.contact_rule} distance {d * 1e3:.2f} mm > "
-                f"{config.contact_threshold * 1e3:.2f} mm", meta=meta,
-                seconds=time.perf_counter() - t0)
+    # the contact decision shared with the DexYCB dry run (sdfprep.geometry.contact.in_contact)
+    if (config.contact_threshold is not None
+            and not contact.in_contact(config.contact_rule, config.contact_threshold)):
+        d = contact.distance(config.contact_rule)
+        return SampleOutcome(
+            sample.sample_id, "rejected",
+            f"no_contact: {config.contact_rule} distance {d * 1e3:.2f} mm > "
+            f"{config.contact_threshold * 1e3:.2f} mm", meta=meta,
+            seconds=time.perf_counter() - t0)
 
     if config.reject_double_sided:
         for name, res in (("object", obj_ds), ("hand", hand_ds)):

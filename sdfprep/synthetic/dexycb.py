@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datasets.dexycb_splits import SERIALS, SUBJECTS, YCB_CLASSES
+from ..datasets.dexycb.splits import SERIALS, SUBJECTS, YCB_CLASSES
 
 logger = logging.getLogger(__name__)
 

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import yaml
 
-from ..errors import ConfigError, DatasetError
+from ...errors import ConfigError, DatasetError
 
 logger = logging.getLogger(__name__)
 
