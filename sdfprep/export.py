@@ -29,6 +29,7 @@ import json
 import logging
 import os
 import pickle
+import re
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,27 @@ LMDB_ROWS = 20000
 def cam_extr(dataset: str) -> np.ndarray:
     """(3, 3) rotation the reference loader applies to ``coords_3d`` (ObMan: diag(1,-1,-1))."""
     return OBMAN_CAM_EXTR if dataset == "obman" else np.eye(3)
+
+
+#: Sample ids become file names (``sdf_hand/<id>.npz``) and LMDB keys: ObMan and DexYCB ids
+#: are 8 digits. Anything else in a manifest or shard (``../../x``, an absolute path) is
+#: refused before a byte is written.
+SAMPLE_ID_PATTERN = re.compile(r"[0-9]{8}")
+
+
+def checked_sample_id(sid, where: str) -> str:
+    """``sid`` if it is a plain 8-digit id, else a DatasetError naming ``where``."""
+    if not isinstance(sid, str) or SAMPLE_ID_PATTERN.fullmatch(sid) is None:
+        raise DatasetError(f"{where}: sample id {sid!r} is not an 8-digit id; refusing to use "
+                           "it as a file name")
+    return sid
+
+
+def _inside(root: Path, path: Path) -> Path:
+    """``path`` if it resolves inside ``root`` (defence in depth after the id check)."""
+    if not path.resolve().is_relative_to(root.resolve()):
+        raise DatasetError(f"{path}: resolves outside the export directory {root}")
+    return path
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -208,21 +230,23 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
     (ObMan: as in its meta); ``cam_intr`` (3, 3) (DexYCB only; AlignSDF hard-codes ObMan's).
     """
     index = resolve_source(out_dir)
+    n = len(index) if limit is None else min(limit, len(index))
+    for i in range(n):  # every id checked before anything is written
+        checked_sample_id(index.sample_id[i], index.shard_paths[int(index.shard[i])])
     to = Path(to_dir)
     for d in ("sdf_hand", "sdf_obj", "norm", "meta") + (("rgb",) if images else ()):
         (to / d).mkdir(parents=True, exist_ok=True)
     reader = ShardReader(index.shard_paths)
-    n = len(index) if limit is None else min(limit, len(index))
     ids = []
     try:
         for i in range(n):
             sid = index.sample_id[i]
             k, row = int(index.shard[i]), int(index.row[i])
             s = _Sample(reader, k, row, index.dataset, object_vertices, sid)
-            _save_npz(to / "sdf_hand" / f"{sid}.npz", **s.npz("hand"))
-            _save_npz(to / "sdf_obj" / f"{sid}.npz", **s.npz("obj"))
-            _save_npz(to / "norm" / f"{sid}.npz", offset=s.offset, scale=s.scale)
-            _atomic_write(to / "meta" / f"{sid}.pkl",
+            _save_npz(_inside(to, to / "sdf_hand" / f"{sid}.npz"), **s.npz("hand"))
+            _save_npz(_inside(to, to / "sdf_obj" / f"{sid}.npz"), **s.npz("obj"))
+            _save_npz(_inside(to, to / "norm" / f"{sid}.npz"), offset=s.offset, scale=s.scale)
+            _atomic_write(_inside(to, to / "meta" / f"{sid}.pkl"),
                           pickle.dumps(s.meta(index.dataset), protocol=3))
             if images:
                 jpg = reader.payload(k, "images", row)
@@ -230,7 +254,7 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
                     raise DatasetError(f"{index.shard_paths[k]}: sample {sid} has no embedded "
                                        "image (built with --no-images?); export with "
                                        "images=False")
-                _atomic_write(to / "rgb" / f"{sid}.jpg", jpg)
+                _atomic_write(_inside(to, to / "rgb" / f"{sid}.jpg"), jpg)
             ids.append(sid)
             if progress is not None:
                 progress(i + 1, n)
@@ -270,6 +294,9 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
     ``meta_info.json``. Needs the ``lmdb`` package."""
     lmdb = require("lmdb")
     index = resolve_source(out_dir)
+    n = len(index) if limit is None else min(limit, len(index))
+    for i in range(n):  # ids become LMDB keys and split-file entries: checked first
+        checked_sample_id(index.sample_id[i], index.shard_paths[int(index.shard[i])])
     to = Path(to_dir)
     to.mkdir(parents=True, exist_ok=True)
     names = ("sdf_hand", "sdf_obj", "norm", "meta", "rgb")
@@ -278,7 +305,6 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
     for nm in ("sdf_hand", "sdf_obj"):
         info[nm].update(pos_num=[], neg_num=[], dim=6)
     reader = ShardReader(index.shard_paths)
-    n = len(index) if limit is None else min(limit, len(index))
     try:
         import io
 
