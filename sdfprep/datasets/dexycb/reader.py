@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import io
 import logging
+import re
 import threading
 import zipfile
 from dataclasses import dataclass
@@ -69,6 +70,19 @@ class FrameLabels:
     joint_3d: np.ndarray
     joint_2d: np.ndarray | None
     path: str
+
+
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9_.\-]+")
+
+
+def _plain_name(value, what: str) -> str:
+    """``value`` if it can be one path component (no separator, not ``.``/``..``): names
+    that come from ``meta.yml`` (``mano_calib``, camera serials) become file paths."""
+    if not isinstance(value, str) or _PLAIN_NAME.fullmatch(value) is None \
+            or value in (".", ".."):
+        raise DatasetError(f"{what} {value!r} is not a plain file name; refusing to use it "
+                           "as a path")
+    return value
 
 
 class DexYCBReader:
@@ -180,7 +194,8 @@ class DexYCBReader:
             hit = self._betas.get(mano_calib)
         if hit is not None:
             return hit
-        path = self.root / "calibration" / f"mano_{mano_calib}" / "mano.yml"
+        name = _plain_name(mano_calib, "DexYCB mano_calib")
+        path = self.root / "calibration" / f"mano_{name}" / "mano.yml"
         data = load_yaml(path, "MANO calibration")
         try:
             b = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
@@ -200,7 +215,8 @@ class DexYCBReader:
             hit = self._intr.get(serial)
         if hit is not None:
             return hit
-        path = self.root / "calibration" / "intrinsics" / f"{serial}_640x480.yml"
+        name = _plain_name(serial, "DexYCB camera serial")
+        path = self.root / "calibration" / "intrinsics" / f"{name}_640x480.yml"
         data = load_yaml(path, "camera intrinsics")
         try:
             c = data["color"]
