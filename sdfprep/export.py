@@ -12,7 +12,8 @@ AlignSDF layout (``export_alignsdf``), one file per kept sample, ``<id>`` the da
     TO/rgb/<id>.jpg        the embedded image, byte for byte
     TO/splits/...          split files (see :func:`export_alignsdf`)
 
-Conventions (the reference's, pipeline.md 2.2-2.3 and 2.7): point coordinates are in the
+Conventions (the reference's: the npz layout of AlignSDF's sampler and its loader, `utils/data.py`,
+`utils/sdf_utils.py` of zerchen/AlignSDF): point coordinates are in the
 per-sample normalised frame ``x_norm = (x_cam + offset) * scale`` with ``x_cam = p_wrist +
 wrist_cam`` (metres) and ``centre = norm_centre + wrist_cam``, ``radius = norm_radius`` (the
 joint normalisation the build sampled in, 1.03 buffer included), so the reference loader's
@@ -286,7 +287,7 @@ def _lmdb_sdf(s: _Sample, mesh: str) -> tuple[np.ndarray, int, int]:
 
 def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertices=None,
                      map_size: int = 1 << 40) -> dict:
-    """Write gSDF/AlignSDF's LMDB packing (pipeline.md 2.4): ``sdf_hand.lmdb``,
+    """Write gSDF/AlignSDF's LMDB packing (AlignSDF ``tools/create_lmdb.py``): ``sdf_hand.lmdb``,
     ``sdf_obj.lmdb`` (float32 (20000, 6) per id: rows pos then neg, zero-padded; hand:
     [x, y, z, sdf_hand, sdf_obj, coarse label], object: [x, y, z, sdf_hand, sdf_obj, hand
     coarse label]), ``norm.lmdb`` (float32 (4,) offset + scale), ``meta.lmdb`` (float32

@@ -347,8 +347,3 @@ def read_sample_points(f, row: int) -> dict:
     return out
 
 
-def read_payload(f, name: str, row: int) -> bytes:
-    """The ``images`` or ``meta_json`` payload of sample ``row``."""
-    off = f[f"{name}_offsets"]
-    s, e = int(off[row]), int(off[row + 1])
-    return f[name][s:e].tobytes()

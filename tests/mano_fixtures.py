@@ -11,7 +11,8 @@ import pytest
 from sdfprep.mano import load_mano
 from sdfprep.synthetic.mano import write_synthetic_mano
 
-#: Globals the real MANO_RIGHT.pkl / MANO_LEFT.pkl reference (datasets.md, section 3.1).
+#: Globals the real MANO_RIGHT.pkl / MANO_LEFT.pkl reference (the v1.2 files shipped in
+#: zerchen/gSDF `common/mano/assets/`, inspected with a stub unpickler, no chumpy).
 REAL_PICKLE_GLOBALS = {
     "chumpy.ch Ch",
     "chumpy.reordering Select",

@@ -1,7 +1,7 @@
 """DexYCB official splits on the full synthetic structure (10 x 100 x 8).
 
-The expected enumeration is written here from the split table of datasets.md 2.8 (the
-toolkit's rules), not taken from sdfprep's split module.
+The expected enumeration is written here from the official split rules (NVlabs/dex-ycb-toolkit
+`dex_ycb.py`, lines 127-185), not taken from sdfprep's split module.
 """
 
 from __future__ import annotations

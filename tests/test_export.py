@@ -1,5 +1,7 @@
 """sdfprep.export: the AlignSDF layout, read back with an independent reimplementation of the
-reference loader's arithmetic (pipeline.md 2.7 steps 2, 3, 6) against the Dataset's values."""
+reference loader's arithmetic (AlignSDF `utils/sdf_utils.py::unpack_sdf_samples`: row assembly and
+`filter_dist`; `utils/data.py::SDFSamples.__getitem__`: the move to the wrist frame) against the
+Dataset's values."""
 
 from __future__ import annotations
 
@@ -165,7 +167,8 @@ def test_formats_and_errors(built, tmp_path):
 
 
 def test_gsdf_lmdb_matches_the_npz_export(built, tmp_path):
-    """The LMDB packing (pipeline.md 2.4) holds the npz files' rows: pos then neg, padded."""
+    """The LMDB packing (AlignSDF `tools/create_lmdb.py`) holds the npz files' rows: pos then
+    neg, padded."""
     lmdb = pytest.importorskip("lmdb", reason="gsdf-lmdb export needs the lmdb package")
     out, to, _, _ = built
     r = export(out, tmp_path / "lmdb", format="gsdf-lmdb", limit=2)

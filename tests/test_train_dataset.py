@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 torch = pytest.importorskip("torch")
 h5py = pytest.importorskip("h5py")
@@ -25,16 +26,6 @@ from sdfprep.train.augment import (  # noqa: E402
     rotate_points_2d,
     rotation_z,
 )
-
-
-def _rodrigues(v):
-    v = np.asarray(v, np.float64)
-    a = np.linalg.norm(v)
-    if a < 1e-12:
-        return np.eye(3)
-    k = v / a
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * Kx + (1 - np.cos(a)) * Kx @ Kx
 
 
 @pytest.fixture(scope="module")
@@ -207,8 +198,9 @@ def test_augmentation_consistency(build):
             np.testing.assert_array_equal(p1[:, 3:], p0[:, 3:])
         np.testing.assert_allclose(y["object_translation_wrist"].numpy(),
                                    R @ x["object_translation_wrist"].numpy(), atol=1e-6)
-        np.testing.assert_allclose(_rodrigues(y["mano_pose"][:3].numpy()),
-                                   R @ _rodrigues(x["mano_pose"][:3].numpy()), atol=1e-5)
+        np.testing.assert_allclose(Rotation.from_rotvec(y["mano_pose"][:3].numpy()).as_matrix(),
+                                   R @ Rotation.from_rotvec(x["mano_pose"][:3].numpy()).as_matrix(),
+                                   atol=1e-5)
         np.testing.assert_array_equal(y["mano_pose"][3:].numpy(), x["mano_pose"][3:].numpy())
         # the image is warped by the same map (pixels: 0..1 without normalisation)
         img0 = (x["image"].numpy().transpose(1, 2, 0) * 255).round().astype(np.uint8)
@@ -238,13 +230,16 @@ def test_rotate_image_moves_a_dot_to_the_rotated_projection():
 
 
 def test_left_multiply_z():
+    """The hand-written per-item rotations (kept for speed) agree with scipy's."""
     rng = np.random.default_rng(0)
     for _ in range(50):
         v = rng.normal(size=3)
         v *= rng.uniform(0, np.pi) / np.linalg.norm(v)
         a = rng.uniform(-np.pi, np.pi)
-        np.testing.assert_allclose(_rodrigues(left_multiply_z(a, v)),
-                                   rotation_z(a) @ _rodrigues(v), atol=1e-10)
+        Rz = Rotation.from_euler("z", a)
+        np.testing.assert_allclose(rotation_z(a), Rz.as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(Rotation.from_rotvec(left_multiply_z(a, v)).as_matrix(),
+                                   (Rz * Rotation.from_rotvec(v)).as_matrix(), atol=1e-10)
 
 
 def _collect(loader):

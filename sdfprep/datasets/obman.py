@@ -1,6 +1,6 @@
 """ObMan reader: the released ``obman/{train,val,test}`` layout -> :class:`HandObjectSample`.
 
-On-disk layout (see /work/shared/reference/datasets.md, section 1)::
+On-disk layout (of the released dataset, as hassony2/obman's reader expects it)::
 
     <obman_root>/<split>/rgb/<id>.jpg         256 x 256 JPEG (hand + object)
     <obman_root>/<split>/meta/<id>.pkl        pickle dict (protocol 3)

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._files import atomic_write_json
 from .._optional import require
 from ..errors import ConfigError
 from ..tolerances import (
@@ -407,7 +408,5 @@ class DoubleSidedCache:
             self._memory[key] = result
         if self.directory is not None:
             path = self.directory / f"{key}.json"
-            tmp = path.with_suffix(f".json.tmp{os.getpid()}")
-            tmp.write_text(json.dumps(asdict(result)))
-            os.replace(tmp, path)
+            atomic_write_json(path, asdict(result))
         return result

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Number of mesh vertices, open-mesh faces and closed-mesh faces of MANO.
+#: Number of mesh vertices and open-mesh faces of MANO.
 NUM_VERTS = 778
 NUM_FACES = 1538
-NUM_CLOSED_FACES = 1552
 #: Number of kinematic joints (wrist + 15 finger joints).
 NUM_JOINTS = 16
 #: Length of the full axis-angle pose: global rotation (3) + 15 joints x 3.

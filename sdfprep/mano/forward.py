@@ -22,7 +22,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .constants import FULL_POSE_DIM, JOINT21_FROM_NATIVE, NUM_JOINTS, NUM_PCA_COMPS
+from .constants import (
+    FULL_POSE_DIM,
+    JOINT21_FROM_NATIVE,
+    MIRROR_AXISANG,
+    NUM_JOINTS,
+    NUM_PCA_COMPS,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -56,25 +62,14 @@ def rodrigues(axisang) -> np.ndarray:
     Returns
     -------
     (..., 3, 3) float64
-        Exact for all angles; below 1e-8 rad the first-order form ``I + [r]_x`` is used.
+        ``scipy.spatial.transform.Rotation.from_rotvec(...).as_matrix()``: exact for all
+        angles, including small ones (scipy uses a Taylor series for small angles: a zero
+        vector gives the identity, a tiny one ``I + [r]_x`` to rounding).
     """
+    from scipy.spatial.transform import Rotation
+
     r = np.asarray(axisang, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1, keepdims=True)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    k = r / safe
-    kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
-    zero = np.zeros_like(kx)
-    K = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero],
-                 axis=-1).reshape(r.shape[:-1] + (3, 3))
-    th = theta[..., None]
-    eye = np.eye(3)
-    R = eye + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)
-    if np.any(small):
-        rx, ry, rz = r[..., 0], r[..., 1], r[..., 2]
-        Ks = np.stack([zero, -rz, ry, rz, zero, -rx, -ry, rx, zero], axis=-1).reshape(R.shape)
-        R = np.where(small[..., None], eye + Ks, R)
-    return R
+    return Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
 
 
 def pca_to_axisang(model, pca_pose, *, flat_hand_mean: bool) -> np.ndarray:
@@ -290,7 +285,7 @@ def mirror_pose(pose) -> np.ndarray:
     pose : (..., 3k) float, e.g. 48-value full poses or 45-value articulations
     """
     p = np.asarray(pose, dtype=np.float64)
-    return (p.reshape(p.shape[:-1] + (-1, 3)) * np.array([1.0, -1.0, -1.0])).reshape(p.shape)
+    return (p.reshape(p.shape[:-1] + (-1, 3)) * MIRROR_AXISANG).reshape(p.shape)
 
 
 __all__ = ["ManoOutput", "GlobalPoseFit", "mano_forward", "pca_to_axisang", "rodrigues",

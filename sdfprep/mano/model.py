@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._files import atomic_write
 from .._pickle import RestrictedUnpickler
 from ..errors import ModelFileError
 from .constants import (
@@ -409,14 +410,13 @@ def convert_mano(src, dst, side: str | None = None) -> Path:
     if dstp.is_dir():
         dstp = dstp / f"{_FILE_NAMES[model.side]}.npz"
     dstp.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dstp.with_name(dstp.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, format=np.array(NPZ_FORMAT), side=np.array(model.side),
-                 v_template=model.v_template, faces=model.faces,
-                 J_regressor=model.J_regressor, weights=model.weights,
-                 parents=model.parents, posedirs=model.posedirs, shapedirs=model.shapedirs,
-                 hands_components=model.hands_components, hands_mean=model.hands_mean)
-    os.replace(tmp, dstp)
+    buf = io.BytesIO()
+    np.savez(buf, format=np.array(NPZ_FORMAT), side=np.array(model.side),
+             v_template=model.v_template, faces=model.faces,
+             J_regressor=model.J_regressor, weights=model.weights,
+             parents=model.parents, posedirs=model.posedirs, shapedirs=model.shapedirs,
+             hands_components=model.hands_components, hands_mean=model.hands_mean)
+    atomic_write(dstp, buf.getvalue())
     logger.info("converted MANO %s model %s -> %s", model.side, srcp, dstp)
     return dstp
 

@@ -22,10 +22,6 @@ from .config import BuildConfig, sample_seed
 
 log = logging.getLogger(__name__)
 
-#: Order of the four point blocks of a sample in a shard.
-BLOCKS = ("hand_pos", "hand_neg", "obj_pos", "obj_neg")
-
-
 @dataclass
 class SampleOutcome:
     """What processing one input sample produced.

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from .. import __version__
+from .._files import atomic_write_json
 from ..errors import SdfprepError
 from ..geometry.double_sided import DoubleSidedCache
 from ..shards import ShardWriter, file_sha256
@@ -31,13 +32,9 @@ def shard_name(index: int) -> str:
 
 
 def _write_json(path: Path, payload) -> None:
-    # unique temporary name: several hosts may write the same shard's record (a rerun while
-    # workers of a killed driver finish their task); the last rename wins, whole
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}-{secrets.token_hex(4)}")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    # atomic_write's temporary name is unique: several hosts may write the same shard's record
+    # (a rerun while workers of a killed driver finish their task); the last rename wins, whole
+    atomic_write_json(path, payload, indent=1, sort_keys=True)
 
 
 def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir: str,

@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..datasets.dexycb.splits import SERIALS, SUBJECTS, YCB_CLASSES
 
@@ -268,28 +269,6 @@ def _link_or_copy(src: str, dst: str) -> None:
         shutil.copyfile(src, dst)
 
 
-def _rotation_taking(a, b) -> np.ndarray:
-    """A rotation R with R @ a = b (unit vectors)."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    if c < -1 + 1e-9:  # opposite: rotate pi about any axis perpendicular to a
-        axis = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1 + c)
-
-
-def _axis_rotation(axis, angle) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-
-
 def _place_object(rng, hand_v: np.ndarray, model: PrismModel, kind: str):
     """(R, t, mesh_distance, vertex_distance) placing the object by a supporting plane."""
     from scipy.spatial import cKDTree
@@ -302,7 +281,11 @@ def _place_object(rng, hand_v: np.ndarray, model: PrismModel, kind: str):
         p = hand_v[int(np.argmax(hand_v @ d))]
         k = int(rng.integers(n_sides))
         normal, centre, corner = model.side_face(k)
-        R = _axis_rotation(d, rng.uniform(0, 2 * np.pi)) @ _rotation_taking(normal, -d)
+        # the shortest rotation taking the face normal to -d (align_vectors with one pair),
+        # then a random spin about d
+        spin = Rotation.from_rotvec(rng.uniform(0, 2 * np.pi) * d)
+        taking = Rotation.align_vectors([-d], [normal])[0]
+        R = (spin * taking).as_matrix()
         if kind == "contact":
             gap, anchor = rng.uniform(0.001, 0.003), corner
         elif kind == "mesh_only":

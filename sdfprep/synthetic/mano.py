@@ -27,13 +27,13 @@ from __future__ import annotations
 import functools
 import io
 import logging
-import os
 import pickle
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 
+from .._files import atomic_write
 from ..mano.constants import (
     KINTREE_ROOT,
     NUM_FACES,
@@ -663,9 +663,7 @@ def write_synthetic_mano(folder, chumpy_format: bool = True) -> tuple[Path, Path
     out = []
     for side in ("right", "left"):
         path = folder / f"MANO_{side.upper()}.pkl"
-        tmp = path.with_suffix(".pkl.tmp")
-        tmp.write_bytes(synthetic_pickle_bytes(side, chumpy_format))
-        os.replace(tmp, path)
+        atomic_write(path, synthetic_pickle_bytes(side, chumpy_format))
         out.append(path)
     logger.debug("wrote synthetic MANO files to %s (chumpy_format=%s)", folder, chumpy_format)
     return out[0], out[1]

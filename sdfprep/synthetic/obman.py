@@ -79,14 +79,15 @@ import functools
 import hashlib
 import io
 import logging
-import os
 import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from .._files import atomic_write
 from ..datasets.obman import (
     CAM_EXTR,
     CAM_EXTR4,
@@ -102,10 +103,8 @@ from .shapes import (
     grid_box,
     merge_positions,
     orient_outward,
-    random_rotation,
     reversed_polygon,
     revolve,
-    rotation_about,
     sphere,
     torus,
     triangulate,
@@ -275,8 +274,8 @@ def _model_parts(name: str) -> list[_Part]:
             _part("body", *body, "partial", rng, twin_vertices="duplicate"),
             _part("lid", _placed(lid[0], t=(0.0, 0.37, 0.0)), lid[1], "partial", rng),
             _part("lid", _placed(knob[0], t=(0.0, 0.44, 0.0)), knob[1], "partial", rng),
-            _part("band", _placed(band[0], rotation_about("x", np.pi / 2), (0.0, -0.1, 0.0)),
-                  band[1], "partial", rng),
+            _part("band", _placed(band[0], Rotation.from_euler("x", np.pi / 2).as_matrix(),
+                                  (0.0, -0.1, 0.0)), band[1], "partial", rng),
         ]
     if name == "knife":
         nx, ny = 40, 6
@@ -292,8 +291,8 @@ def _model_parts(name: str) -> list[_Part]:
                    for i in range(nx) for j in range(ny)]
         sheet = _Part("blade", sheet_v, sheet_p, twin_vertices="duplicate").set_doubling("first")
         hv, hp = cylinder(0.035, 0.4, 24, bands=4)
-        handle = _part("handle", _placed(hv, rotation_about("z", -np.pi / 2), (0.3, 0.0, 0.0)),
-                       hp, "first")
+        handle = _part("handle", _placed(hv, Rotation.from_euler("z", -np.pi / 2).as_matrix(),
+                                         (0.3, 0.0, 0.0)), hp, "first")
         return [sheet, handle]
     if name == "camera":
         return _camera_parts(_camera_rng(0))
@@ -319,14 +318,15 @@ def _camera_parts(rng: np.random.Generator) -> list[_Part]:
         p[axis] = sign * [W, H, D][axis] / 2
         return p
 
-    rz = rotation_about("x", np.pi / 2)  # revolve axis +y -> +z
+    rz = Rotation.from_euler("x", np.pi / 2).as_matrix()  # revolve axis +y -> +z
     add("body", grid_box((W, H, D), (24, 14, 8)))
     add("body", grid_box((0.16, 0.56, 0.14), (4, 12, 4)), t=(0.40, -0.01, 0.20))  # grip
     add("body", grid_box((0.30, 0.12, 0.25), (6, 3, 5)), t=(0.0, 0.34, -0.01))  # viewfinder
     add("body", box((0.10, 0.02, 0.08)), t=(0.0, 0.405, -0.01))  # hot shoe
     add("body", box((0.5, 0.32, 0.012)), t=(-0.12, 0.03, -0.181))  # screen
     for x in (-0.5, 0.5):  # strap lugs through the side walls
-        add("body", torus(0.04, 0.012, 16, 8), rotation_about("y", np.pi / 2), (x, 0.22, 0.0))
+        add("body", torus(0.04, 0.012, 16, 8), Rotation.from_euler("y", np.pi / 2).as_matrix(),
+            (x, 0.22, 0.0))
     for r, z0, z1 in ((0.20, 0.10, 0.30), (0.18, 0.26, 0.43), (0.16, 0.41, 0.53)):
         add("lens", cylinder(r, z1 - z0, 64, bands=3), rz, (0.0, -0.02, 0.5 * (z0 + z1)))
     add("lens", sphere(0.14, 64, 16), rz, (0.0, -0.02, 0.53), (1.0, 0.3, 1.0))  # glass
@@ -350,7 +350,7 @@ def _camera_parts(rng: np.random.Generator) -> list[_Part]:
             on_face(axis, sign, 0.03))
     for _ in range(40):  # small boxes (ports, grills, labels), randomly rotated
         axis, sign = int(rng.integers(3)), float(rng.choice([-1.0, 1.0]))
-        add("details", box(rng.uniform(0.02, 0.06, 3)), random_rotation(rng),
+        add("details", box(rng.uniform(0.02, 0.06, 3)), Rotation.random(rng=rng).as_matrix(),
             on_face(axis, sign, 0.04))
     for p in parts:
         p.polys = orient_outward(p.vertices, p.polys)
@@ -652,14 +652,14 @@ def _write_models(shapenet_root: Path, names=None
         mid = _model_id(name)
         folder = shapenet_root / class_id / mid / "models"
         folder.mkdir(parents=True, exist_ok=True)
-        _atomic_write(folder / "model_normalized.obj", b.text.encode())
-        _atomic_write(folder / "model_normalized.mtl", _MTL.encode())
+        atomic_write(folder / "model_normalized.obj", b.text.encode())
+        atomic_write(folder / "model_normalized.mtl", _MTL.encode())
         v, f = b.vertices, b.faces
         if spec.cache:
             v, f = merge_positions(v, f)
             v = v.astype(np.float32)
             blob = pickle.dumps({"vertices": v, "faces": f}, protocol=3)
-            _atomic_write(folder / "model_normalized.pkl", blob)
+            atomic_write(folder / "model_normalized.pkl", blob)
             v = v.astype(np.float64)
         else:
             stale = folder / "model_normalized.pkl"
@@ -703,12 +703,6 @@ def meta_pickle_bytes(meta: dict) -> bytes:
     buf = io.BytesIO()
     _LegacyNumpyPickler(buf, protocol=3).dump(meta)
     return buf.getvalue()
-
-
-def _atomic_write(path: Path, data: bytes):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 # ============================================================================ rendering
@@ -918,7 +912,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
 
         # ---- hand, OpenCV camera frame
         pca = srng.normal(0.0, 0.6, 45)
-        R_g = random_rotation(srng)
+        R_g = Rotation.random(rng=srng).as_matrix()
         grot = rotmat_to_axisang(R_g)
         out = mano_forward(model, np.concatenate([grot, pca]), flat_hand_mean=True)
         z = float(srng.uniform(0.5, 0.8))
@@ -928,7 +922,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
 
         # ---- object
         s = float(srng.uniform(0.08, 0.2))
-        R_o = random_rotation(srng)
+        R_o = Rotation.random(rng=srng).as_matrix()
         p0 = hand_j[[0, 5, 9, 13, 17]].mean(axis=0)
         n = rodrigues(grot) @ np.array([0.0, -1.0, 0.0])  # palm normal (back of hand is +y)
         hand_sdf = MeshSDF(hand_v, hand_faces, name="synthetic hand")
@@ -973,10 +967,10 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
                 "rgb_obj": _jpeg(_rgb(obj_l, bg)),
             }
             for sub, data in files.items():
-                _atomic_write(split_dir / sub / f"{sid}.jpg", data)
-            _atomic_write(split_dir / "segm" / f"{sid}.png",
+                atomic_write(split_dir / sub / f"{sid}.jpg", data)
+            atomic_write(split_dir / "segm" / f"{sid}.png",
                           _png_cv2_order([full_l, hand_l, obj_l]))
-            _atomic_write(split_dir / "depth" / f"{sid}.png",
+            atomic_write(split_dir / "depth" / f"{sid}.png",
                           _png_cv2_order([d_full, d_hand, d_obj]))
         else:
             zs = np.concatenate([hand_v[:, 2], obj_v[:, 2]])
@@ -1026,7 +1020,7 @@ def write_synthetic_obman(root, n_samples: int = 20, split: str = "train", seed:
         }
         if i % 2 == 1:
             meta["obj_texture"] = f"/sequoia/data2/dataset/textures/synthetic_{i % 5}.jpg"
-        _atomic_write(split_dir / "meta" / f"{sid}.pkl", meta_pickle_bytes(meta))
+        atomic_write(split_dir / "meta" / f"{sid}.pkl", meta_pickle_bytes(meta))
         result.ids.append(sid)
         result.samples[sid] = SyntheticSample(sid, mname, class_id, model_id,
                                               minfo.expected_rejected, s, g)

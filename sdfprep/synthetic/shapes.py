@@ -4,7 +4,6 @@
   :func:`cylinder`, :func:`sphere`, :func:`torus`, :func:`box`, :func:`grid_box`;
 * polygons: :func:`triangulate` (split as an OBJ reader does), :func:`reversed_polygon`,
   :func:`signed_volume`, :func:`orient_outward`;
-* rotations: :func:`random_rotation`, :func:`rotation_about`;
 * messing up and cleaning up meshes like ShapeNet's: :func:`doubled` (every triangle
   stored twice, the twin with the opposite winding), :func:`merge_positions`.
 """
@@ -12,19 +11,6 @@
 from __future__ import annotations
 
 import numpy as np
-
-
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A uniformly random rotation matrix (3, 3) float64 (from a normalised Gaussian quaternion)."""
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
 
 # ============================================================================ mesh primitives
 # Polygons are tuples of vertex indices (triangles or quads); a closed primitive's polygons are
@@ -162,18 +148,6 @@ def grid_box(extents, divisions) -> tuple[np.ndarray, list[tuple[int, ...]]]:
                         quad.reverse()
                     polys.append(tuple(quad))
     return np.array(verts, dtype=np.float64), polys
-
-
-def rotation_about(axis: str, angle: float) -> np.ndarray:
-    """Rotation matrix (3, 3) float64 by ``angle`` radians about the x, y or z axis."""
-    c, s = np.cos(angle), np.sin(angle)
-    if axis == "x":
-        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-    if axis == "y":
-        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    if axis == "z":
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    raise ValueError(f"axis must be x, y or z, got {axis!r}")
 
 
 def triangulate(polys) -> np.ndarray:

@@ -1,6 +1,10 @@
 """In-plane rotation augmentation (the paper's): a rotation about the camera's optical axis.
 
-All functions are numpy/Pillow only (no torch).
+All functions are numpy/Pillow only (no torch). :func:`rotation_z` and :func:`left_multiply_z`
+run once per item in the Dataset and stay hand-written: scipy's
+``Rotation.from_euler("z", a).as_matrix()`` and ``(Rotation.from_euler("z", a) *
+Rotation.from_rotvec(v)).as_rotvec()`` agree to 1e-15 but took about 25 us and 59 us per call
+against 2.4 us and 2.1 us here (measured on one CPU core); the tests compare both with scipy.
 
 A rotation by ``angle`` about the camera z axis is ``R = [[c, -s, 0], [s, c, 0], [0, 0, 1]]``
 (``c = cos(angle)``, ``s = sin(angle)``), applied to camera-frame coordinates: ``x' = R x``.

@@ -25,14 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError
-from ..shards import BLOCKS, decode_points, open_shard
+from ..shards import decode_points, open_shard
 from ..stats import load_manifest
 
 log = logging.getLogger(__name__)
-
-#: Block names in ``block_rows`` order (hand_pos, hand_neg, obj_pos, obj_neg).
-BLOCK_NAMES = BLOCKS
-
 
 @dataclass(frozen=True)
 class SampleIndex:

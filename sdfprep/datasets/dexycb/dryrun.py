@@ -10,7 +10,6 @@ as AlignSDF/gSDF JSON lists.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -18,6 +17,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from ..._files import atomic_write_json
 from ...errors import ConfigError, SdfprepError
 from ...geometry.contact import in_contact
 from .config import CONTACT_RULES, CONTACT_THRESHOLD
@@ -269,9 +269,7 @@ def export_id_list(ids: Iterable, path: str | os.PathLike) -> Path:
         raise ConfigError("id list has duplicates")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(out), encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write_json(path, out)
     return path
 
 
