@@ -62,14 +62,28 @@ def rodrigues(axisang) -> np.ndarray:
     Returns
     -------
     (..., 3, 3) float64
-        ``scipy.spatial.transform.Rotation.from_rotvec(...).as_matrix()``: exact for all
-        angles, including small ones (scipy uses a Taylor series for small angles: a zero
-        vector gives the identity, a tiny one ``I + [r]_x`` to rounding).
+        Exact for all angles; below 1e-8 rad the first-order form ``I + [r]_x`` is used.
+        Agrees with ``scipy.spatial.transform.Rotation.from_rotvec`` to ~1e-15 (tested); kept
+        because it is what every stored build so far used: scipy's rounding differs in the
+        last bits, which changed the stored MANO fit diagnostics of identical inputs.
     """
-    from scipy.spatial.transform import Rotation
-
     r = np.asarray(axisang, dtype=np.float64)
-    return Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
+    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    k = r / safe
+    kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
+    zero = np.zeros_like(kx)
+    K = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero],
+                 axis=-1).reshape(r.shape[:-1] + (3, 3))
+    th = theta[..., None]
+    eye = np.eye(3)
+    R = eye + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)
+    if np.any(small):
+        rx, ry, rz = r[..., 0], r[..., 1], r[..., 2]
+        Ks = np.stack([zero, -rz, ry, rz, zero, -rx, -ry, rx, zero], axis=-1).reshape(R.shape)
+        R = np.where(small[..., None], eye + Ks, R)
+    return R
 
 
 def pca_to_axisang(model, pca_pose, *, flat_hand_mean: bool) -> np.ndarray:
