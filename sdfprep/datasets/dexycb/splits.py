@@ -199,12 +199,30 @@ def _construct_tuple(loader, node):
 _MetaLoader.add_constructor("tag:yaml.org,2002:python/tuple", _construct_tuple)
 
 
+#: DexYCB's YAML files (meta.yml, calibration) are a few KB; anything this large is not one.
+YAML_MAX_BYTES = 1 << 20
+#: Aliases a DexYCB YAML file may hold (its files have none): a 582-byte file of nested
+#: aliases otherwise expands to gigabytes once traversed ("billion laughs").
+YAML_MAX_ALIASES = 64
+
+
 def load_yaml(path: str | os.PathLike, what: str = "YAML file"):
-    """Read a DexYCB YAML file; DatasetError naming the file if it is missing or unparsable."""
+    """Read a DexYCB YAML file; DatasetError naming the file if it is missing or unparsable,
+    larger than :data:`YAML_MAX_BYTES` or holding more than :data:`YAML_MAX_ALIASES` aliases."""
     path = Path(path)
     try:
-        with open(path, encoding="utf-8") as fh:
-            return yaml.load(fh, Loader=_MetaLoader)  # noqa: S506 - a SafeLoader subclass
+        with open(path, "rb") as fh:
+            data = fh.read(YAML_MAX_BYTES + 1)
+        if len(data) > YAML_MAX_BYTES:
+            raise DatasetError(f"{path}: {what} is larger than {YAML_MAX_BYTES} bytes; not a "
+                               "DexYCB YAML file")
+        text = data.decode("utf-8")
+        events = yaml.parse(text, Loader=_MetaLoader)
+        aliases = sum(isinstance(ev, yaml.AliasEvent) for ev in events)
+        if aliases > YAML_MAX_ALIASES:
+            raise DatasetError(f"{path}: {what} holds {aliases} YAML aliases (at most "
+                               f"{YAML_MAX_ALIASES}); refusing a possible alias bomb")
+        return yaml.load(text, Loader=_MetaLoader)  # noqa: S506 - a SafeLoader subclass
     except FileNotFoundError:
         raise DatasetError(f"{path}: {what} not found") from None
     except (OSError, UnicodeDecodeError) as exc:
