@@ -72,6 +72,40 @@ class FrameLabels:
     path: str
 
 
+#: Elements an annotation array of a labels file may hold (pose_y of 10 objects: 120): the
+#: declared shape is checked before anything is allocated or inflated.
+LABEL_MAX_ELEMENTS = 4096
+
+
+def _small_npz_member(z: zipfile.ZipFile, key: str, path) -> np.ndarray:
+    """One small numeric array of an npz, read with its declared size checked first.
+
+    ``np.load`` allocates the declared shape (and inflates the member) before any check, so
+    a 1 kB file could ask for gigabytes. Here the ``.npy`` header is read from the member
+    stream, its dtype must be numeric and its shape at most :data:`LABEL_MAX_ELEMENTS`
+    elements; only then is the data read.
+    """
+    fmt = np.lib.format
+    with z.open(f"{key}.npy") as fh:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
+        else:
+            raise DatasetError(f"{path}: '{key}' has an unknown .npy version {version}")
+        n = int(np.prod(shape, dtype=np.int64)) if shape else 1
+        if dtype.kind not in "biuf" or n > LABEL_MAX_ELEMENTS:
+            raise DatasetError(f"{path}: '{key}' declares {dtype} {shape}; a DexYCB label array "
+                               f"is numeric with at most {LABEL_MAX_ELEMENTS} elements")
+        data = fh.read(n * dtype.itemsize + 1)
+    if len(data) != n * dtype.itemsize:
+        raise DatasetError(f"{path}: '{key}' holds {len(data)} bytes, its header declares "
+                           f"{n * dtype.itemsize}")
+    a = np.frombuffer(data, dtype=dtype)
+    return a.reshape(shape, order="F" if fortran else "C")
+
+
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9_.\-]+")
 
 
@@ -285,15 +319,16 @@ class DexYCBReader:
         if not path.is_file():
             raise DatasetError(f"{what}: labels file {path} not found")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                keys = set(z.files)
+            with zipfile.ZipFile(path) as z:
+                keys = {n[:-4] for n in z.namelist() if n.endswith(".npy")}
                 missing = [k for k in ("pose_m", "pose_y", "joint_3d") if k not in keys]
                 if missing:
                     raise DatasetError(f"{what}: labels file {path} lacks {', '.join(missing)}")
-                pose_m = np.asarray(z["pose_m"], dtype=np.float64)
-                pose_y = np.asarray(z["pose_y"], dtype=np.float64)
-                joint_3d = np.asarray(z["joint_3d"])
-                joint_2d = np.asarray(z["joint_2d"]) if "joint_2d" in keys else None
+                pose_m = _small_npz_member(z, "pose_m", path).astype(np.float64)
+                pose_y = _small_npz_member(z, "pose_y", path).astype(np.float64)
+                joint_3d = _small_npz_member(z, "joint_3d", path)
+                joint_2d = _small_npz_member(z, "joint_2d", path) if "joint_2d" in keys \
+                    else None
         except DatasetError:
             raise
         except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
