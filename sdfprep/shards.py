@@ -186,6 +186,7 @@ class ShardWriter:
         sizes = np.asarray(m["block_sizes"], np.int64)
         if sizes.shape != (4,) or sizes.sum() != len(points):
             raise ValueError(f"block sizes {sizes.tolist()} do not add up to {len(points)} rows")
+        keep_positive_sign(points, sizes)
         # Every block starts on a chunk boundary: filler rows (zero points, triangle -1,
         # labels 0) pad each block to a multiple of POINT_CHUNK_ROWS.
         padded = -(-sizes // POINT_CHUNK_ROWS) * POINT_CHUNK_ROWS
@@ -312,6 +313,25 @@ def encode_points(points_m, dtype, quantum: float) -> np.ndarray:
     if np.dtype(dtype).kind == "i":
         return np.rint(np.asarray(p, np.float64) / quantum).astype(dtype)
     return p.astype(dtype)
+
+
+def keep_positive_sign(stored: np.ndarray, sizes) -> None:
+    """In place: own-mesh SDF values of the positive blocks (hand_pos column 3, obj_pos
+    column 4) that the storage rounded to zero become the smallest positive stored value.
+
+    A point is in a positive block because its exact SDF is > 0; at 1 um storage a value
+    below 0.5 um would otherwise read back as 0, i.e. on or inside the surface (~4 points
+    per sample). The stored value is then at most one quantum from the exact one, within the
+    storage bound. Negative blocks need nothing: a value <= 0 never rounds above 0.
+    """
+    bounds = np.concatenate([[0], np.cumsum(np.asarray(sizes, np.int64))])
+    if stored.dtype.kind == "i":
+        tiny = 1
+    else:
+        tiny = np.finfo(stored.dtype).smallest_subnormal
+    for block, col in ((0, 3), (2, 4)):
+        rows = stored[bounds[block]:bounds[block + 1], col]
+        rows[rows <= 0] = tiny
 
 
 def decode_points(stored: np.ndarray, quantum: float) -> np.ndarray:

@@ -86,11 +86,34 @@ def test_stored_sdf_against_exact_reference_in_wrist_frame(built):
         # which moves the SDF by <= sqrt(3) x 0.5 um (truncating instead of rounding fails)
         far = np.abs(ref) > 1e-5
         assert np.max(np.abs(pts[far, col] - ref[far])) <= 0.5e-6 + np.sqrt(3) * 0.5e-6 + 1e-9
-    # blocks: the exact own-mesh sign decides pos/neg (1 um rounding may store +-0)
-    assert (blocks["hand_pos"]["points"][:, 3] >= 0).all()
+    # blocks: the exact own-mesh sign decides pos/neg, and survives the 1 um storage
+    assert (blocks["hand_pos"]["points"][:, 3] > 0).all()
     assert (blocks["hand_neg"]["points"][:, 3] <= 0).all()
-    assert (blocks["obj_pos"]["points"][:, 4] >= 0).all()
+    assert (blocks["obj_pos"]["points"][:, 4] > 0).all()
     assert (blocks["obj_neg"]["points"][:, 4] <= 0).all()
+
+
+@pytest.mark.parametrize("dtype,quantum", [(np.int32, 1e-6), (np.float16, 1.0),
+                                           (np.float32, 1.0)])
+def test_positive_block_values_never_store_as_zero(dtype, quantum):
+    """A point in a positive block is outside by its exact SDF; a value below half a quantum
+    must not read back as 0 (on or inside the surface)."""
+    from sdfprep.shards import decode_points, encode_points, keep_positive_sign
+
+    rng = np.random.default_rng(0)
+    pts = rng.normal(0, 0.05, (40, 5))
+    sizes = [10, 10, 10, 10]  # hand_pos, hand_neg, obj_pos, obj_neg
+    pts[0:10, 3] = rng.uniform(1e-12, 4e-7, 10)   # tiny positive hand SDFs
+    pts[10:20, 3] = -rng.uniform(0, 4e-7, 10)     # tiny negative ones
+    pts[20:30, 4] = rng.uniform(1e-50, 4e-7, 10)  # tiny positive object SDFs
+    pts[30:40, 4] = -rng.uniform(0, 4e-7, 10)
+    stored = encode_points(pts, dtype, quantum)
+    keep_positive_sign(stored, sizes)
+    back = decode_points(stored, quantum)
+    assert (back[0:10, 3] > 0).all() and (back[20:30, 4] > 0).all()
+    assert (back[10:20, 3] <= 0).all() and (back[30:40, 4] <= 0).all()
+    if dtype == np.int32:  # at most one quantum from the exact value
+        assert np.abs(back[0:10, 3] - pts[0:10, 3]).max() <= 1e-6
 
 
 def test_blocks_start_on_chunk_boundaries_and_filler_is_outside(built):
