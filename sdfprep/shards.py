@@ -347,6 +347,36 @@ def decode_points(stored: np.ndarray, quantum: float) -> np.ndarray:
     return stored.astype(np.float32, copy=False)
 
 
+def validate_block_rows(block_rows, n_points: int, where: str) -> np.ndarray:
+    """``block_rows`` (n, 4, 2) as int64 after checking it describes a valid layout.
+
+    Every block is ``[start, stop)`` with ``0 <= start <= stop <= n_points``, starts on a
+    chunk boundary, and the four blocks of a sample follow each other without overlap.
+    A forged or damaged table (a negative start, start > stop, a stop past the end) would
+    otherwise read other samples' rows, or the filler, as this sample's points.
+
+    Raises
+    ------
+    DatasetError
+        Naming ``where`` (the shard file) and the first bad row.
+    """
+    b = np.asarray(block_rows)
+    if b.ndim != 3 or b.shape[1:] != (4, 2) or b.dtype.kind not in "iu":
+        raise DatasetError(f"{where}: block_rows must be (n, 4, 2) integers, got {b.dtype} "
+                           f"{b.shape}")
+    b = b.astype(np.int64)
+    start, stop = b[..., 0], b[..., 1]
+    bad = ((start < 0) | (stop < start) | (stop > n_points)
+           | (start % POINT_CHUNK_ROWS != 0)).any(axis=1)
+    bad |= (stop[:, :-1] > start[:, 1:]).any(axis=1)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise DatasetError(f"{where}: block_rows of sample row {row} is not a valid layout "
+                           f"({b[row].tolist()} for {n_points} point rows); the shard is "
+                           "damaged or forged")
+    return b
+
+
 def read_sample_points(f, row: int) -> dict:
     """All points of sample ``row`` of an open shard, split into its four blocks.
 
@@ -356,7 +386,8 @@ def read_sample_points(f, row: int) -> dict:
         block name -> dict(points (n, 5) float32 [x, y, z, sdf_hand, sdf_obj] in the wrist
         frame, metres; hand_triangle (n,) int16; labels (n, 3) uint8 [coarse, fine, noise]).
     """
-    ranges = f["block_rows"][row]
+    ranges = validate_block_rows(f["block_rows"][row:row + 1], len(f["points"]),
+                                 f.filename)[0]
     q = float(f.attrs["point_quantum"])
     out = {}
     for k, name in enumerate(BLOCKS):

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DatasetError
-from .shards import BLOCKS, file_sha256, open_shard, read_sample_points
+from .shards import BLOCKS, file_sha256, open_shard, read_sample_points, validate_block_rows
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,8 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     shard_files = {s["index"]: out / s["file"] for s in m["shards"]}
     for s in m["shards"]:
         with open_shard(out / s["file"]) as f:
-            ranges = f["block_rows"][:]
+            ranges = validate_block_rows(f["block_rows"][:], len(f["points"]),
+                                         str(out / s["file"]))
             if len(ranges):
                 block_totals += (ranges[:, :, 1] - ranges[:, :, 0]).sum(axis=0)
             for a, b in f["samples/sign_method"][:]:
@@ -182,11 +183,10 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
                 n = int(f.attrs["n_samples"])
                 stored = [x.decode() for x in f["samples/sample_id"][:]]
                 ranges = f["block_rows"][:]
-                if ranges.shape[0] != n or (n and (
-                        int(ranges[-1, -1, 1]) > f["points"].shape[0]
-                        or (ranges[:, :, 1] < ranges[:, :, 0]).any()
-                        or (ranges[:, :, 0] % int(f.attrs["point_chunk_rows"])).any())):
+                if ranges.shape[0] != n:
                     problems.append(f"{s['file']}: block rows inconsistent")
+                else:
+                    validate_block_rows(ranges, f["points"].shape[0], s["file"])
         except (DatasetError, OSError, KeyError) as exc:
             problems.append(f"{s['file']}: {exc}")
             continue

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError
-from ..shards import decode_points, open_shard
+from ..shards import decode_points, open_shard, validate_block_rows
 from ..stats import load_manifest
 
 log = logging.getLogger(__name__)
@@ -187,6 +187,8 @@ class ShardReader:
             m = {name: f["samples"][name][()] for name in f["samples"]}
             for name in ("block_rows", "images_offsets", "meta_json_offsets"):
                 m[name] = f[name][()].astype(np.int64) if name in f else None
+            m["block_rows"] = validate_block_rows(m["block_rows"], len(f["points"]),
+                                                  self.paths[k])
             m["attrs"] = dict(f.attrs)
             self._meta[k] = m
         return m
