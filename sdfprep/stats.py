@@ -22,14 +22,59 @@ log = logging.getLogger(__name__)
 SDF_BINS = np.linspace(-0.05, 0.15, 81)
 
 
+#: Per-sample manifest columns every reader relies on (all the same length).
+MANIFEST_COLUMNS = ("id", "status", "reason", "shard", "row")
+
+
 def load_manifest(out_dir) -> dict:
+    """A build's ``manifest.json``, schema-checked.
+
+    Raises
+    ------
+    DatasetError
+        Missing or unreadable file, or one that is not a manifest: not an object, no
+        ``samples`` columns of equal length, no ``shards`` list of ``{index, file}`` with a
+        plain relative file name, a status other than kept/rejected/failed, or a kept
+        sample without an integer shard and row >= 0. The message names the file.
+    """
     path = Path(out_dir) / "manifest.json"
     if not path.exists():
         raise DatasetError(f"{out_dir}: no manifest.json (not an sdfprep build, or unfinished)")
     try:
-        return json.loads(path.read_text())
-    except ValueError as exc:
+        m = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{path}: unreadable manifest ({exc})") from exc
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read the manifest ({exc})") from exc
+
+    def bad(why):
+        return DatasetError(f"{path}: not a valid sdfprep manifest ({why})")
+
+    if not isinstance(m, dict):
+        raise bad(f"a JSON {type(m).__name__}, not an object")
+    cols = m.get("samples")
+    if not isinstance(cols, dict) or any(not isinstance(cols.get(c), list)
+                                         for c in MANIFEST_COLUMNS):
+        raise bad(f"'samples' must hold the columns {', '.join(MANIFEST_COLUMNS)}")
+    lengths = {len(v) for k, v in cols.items() if isinstance(v, list)}
+    if len(lengths) != 1:
+        raise bad("the 'samples' columns differ in length")
+    shards = m.get("shards")
+    if not isinstance(shards, list) or any(
+            not isinstance(s, dict) or not isinstance(s.get("index"), int)
+            or not isinstance(s.get("file"), str) for s in shards):
+        raise bad("'shards' must be a list of {index, file}")
+    for s in shards:
+        f = Path(s["file"])
+        if f.is_absolute() or ".." in f.parts:
+            raise bad(f"shard file {s['file']!r} is not inside the build")
+    for sid, st, sh, row in zip(*(cols[c] for c in ("id", "status", "shard", "row")),
+                                strict=True):
+        if st not in ("kept", "rejected", "failed"):
+            raise bad(f"sample {sid!r} has status {st!r}")
+        if st == "kept" and not (isinstance(sh, int) and isinstance(row, int) and row >= 0):
+            raise bad(f"kept sample {sid!r} has shard {sh!r}, row {row!r}")
+    return m
 
 
 def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:

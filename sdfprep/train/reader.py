@@ -221,7 +221,11 @@ class ShardReader:
         between blocks skipped): points (N, 5) float32 metres [, labels (N, 3) uint8]
         [, hand triangles (N,) int16], and ``bounds`` (5,) int64, the row where each block
         starts in the result and where it ends."""
-        ranges = self.meta(k)["block_rows"][row]
+        table = self.meta(k)["block_rows"]
+        if not 0 <= row < len(table):
+            raise DatasetError(f"{self.paths[k]}: sample row {row} does not exist (the shard "
+                               f"holds {len(table)}); the manifest does not match the shard")
+        ranges = table[row]
         parts = [self.rows(k, int(s), int(e), labels, triangles) for s, e in ranges]
         out = [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
         bounds = np.concatenate([[0], np.cumsum(ranges[:, 1] - ranges[:, 0])]).astype(np.int64)
