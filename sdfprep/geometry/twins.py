@@ -290,10 +290,11 @@ def _visibility(v, faces, views, resolution):
     """(front, back): per triangle, first-hit pixel counts from each of its sides.
 
     Orthographic rays as in the double-sided test (mesh normalised on its own, cameras at
-    distance 1.1 on a Fibonacci sphere), robust Embree traversal; grazing hits are ignored.
+    distance 1.1 on a Fibonacci sphere), robust Embree traversal (open3d's when embreex is
+    not importable); grazing hits are ignored.
     "Front" is the side the stored winding's normal points to.
     """
-    from .double_sided import _EmbreeCaster, _image_basis, _pixel_range, fibonacci_sphere
+    from .double_sided import _image_basis, _make_caster, _pixel_range, fibonacci_sphere
 
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
     radius = float(np.linalg.norm(v - centre, axis=1).max()) * NORMALISATION_BUFFER
@@ -301,7 +302,7 @@ def _visibility(v, faces, views, resolution):
     normals = face_cross(vn, faces)
     norm = np.linalg.norm(normals, axis=1)
     unit = np.divide(normals, norm[:, None], out=np.zeros_like(normals), where=norm[:, None] > 0)
-    caster = _EmbreeCaster(vn, faces, robust=True)
+    caster = _make_caster("auto", vn, faces, robust=True)  # Embree, else open3d
     n_f = len(faces)
     front = np.zeros(n_f, np.int64)
     back = np.zeros(n_f, np.int64)

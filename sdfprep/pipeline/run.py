@@ -9,6 +9,8 @@ Output directory::
     OUT/cache/double_sided/     per-model double-sided results (content-hashed JSON)
     OUT/manifest.json           every input sample with status, reason, shard, row; shard hashes
     OUT/scale_factors.json      the dataset's scale factor and its per-sample distribution
+    OUT/.sdfprep-build          marker: this directory is an sdfprep build (format, version, time)
+    OUT/.sdfprep-lock           advisory lock (``flock``) held by the driver while a build runs
 
 The unit of work is a shard: a fixed, contiguous chunk of the split's ids (``shard_size``
 of them), so the assignment is deterministic and a rerun knows exactly which shards are done.
@@ -16,6 +18,11 @@ A task receives the (picklable) reader, the config and the ids; it writes the sh
 record and returns the record: no meshes cross process boundaries. A rerun verifies each
 finished shard (record present, same config hash and ids, file sha256 matches) and rebuilds only
 the others; stale ``*.tmp*`` files (of killed workers) are removed.
+
+sdfprep owns only what it writes: a first build refuses a non-empty directory without the
+marker, ``--overwrite`` deletes only shard files, records, their temporaries and the manifest
+and scale files (anything else is left, with a warning), and one build at a time runs in a
+directory (the driver holds ``.sdfprep-lock``; workers and Dask tasks do not).
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import logging
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,12 +39,23 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from .._files import LockHeld, atomic_write_json, is_empty_dir, lock_directory
 from ..errors import ConfigError
 from .config import FORMAT_VERSION, BuildConfig, config_hash
 from .scheduling import DEFAULT_WORKER_TIMEOUT, make_executor, run_shard_tasks
 from .shard_task import _valid_record, _write_json, shard_name
 
 log = logging.getLogger(__name__)
+
+#: The file that makes a directory an sdfprep build; written when a build starts.
+MARKER = ".sdfprep-build"
+#: The advisory lock file a running build holds (``fcntl.flock``, POSIX only).
+LOCK = ".sdfprep-lock"
+#: What a build writes in ``shards/``: shards, their records, and their temporaries.
+_SHARD_FILE = re.compile(r"shard-[0-9]{5,}\.(h5|json)")
+_SHARD_TEMP = re.compile(r"shard-[0-9]{5,}\.(h5|json)\.tmp.*")
+#: What a build writes at the top of ``OUT`` that ``--overwrite`` replaces.
+_TOP_FILES = ("manifest.json", "scale_factors.json")
 
 
 @dataclass
@@ -89,7 +108,11 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     limit : int, optional
         Only the first ``limit`` ids of the split.
     overwrite : bool
-        Replace an output built with a different configuration (otherwise ConfigError).
+        Replace an output built with a different configuration, or whose ``build.json`` is
+        unreadable (otherwise ConfigError). Only what sdfprep wrote is deleted: the shard
+        files and records (``shards/shard-NNNNN.h5``, ``.json``, their ``*.tmp*``),
+        ``manifest.json`` and ``scale_factors.json``; anything else in ``shards/`` is left
+        (with a warning listing it).
     verify : bool
         Check finished shards' sha256 before reusing them.
     progress : callable(done, total, counts), optional
@@ -117,10 +140,22 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         Dask only: seconds with no worker connected before the remaining shards are recorded
         as failed (the build never waits forever).
 
+    Notes
+    -----
+    ``out_dir`` must be new, empty, or an sdfprep build: the marker ``OUT/.sdfprep-build`` is
+    written when a build starts, and a non-empty directory without it is refused (nothing is
+    written into it). A build from before the marker existed (``build.json`` and ``shards/``
+    present) is accepted and gets the marker. While the build runs, this process holds an
+    advisory lock on ``OUT/.sdfprep-lock`` (non-blocking ``fcntl.flock``, released at the end,
+    also on errors; skipped where ``fcntl`` is missing, e.g. Windows): a second build on the
+    same directory fails at once instead of deleting the first one's temporaries.
+
     Raises
     ------
     ConfigError
-        Another configuration in ``out_dir`` (without ``overwrite``), both ``scheduler`` and
+        Another configuration in ``out_dir`` (without ``overwrite``), an unreadable
+        ``build.json`` (without ``overwrite``), a non-empty ``out_dir`` that is not an sdfprep
+        build, another build running in ``out_dir``, both ``scheduler`` and
         ``scheduler_file``, or no reachable scheduler.
     """
     if executor is not None and (scheduler or scheduler_file):
@@ -129,6 +164,21 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         raise ConfigError("give either --scheduler or --scheduler-file, not both")
     t0 = time.perf_counter()
     out = Path(out_dir)
+    lock = _claim_output(out)
+    try:
+        return _build(reader, config, out, t0, workers=workers, limit=limit,
+                      overwrite=overwrite, verify=verify, progress=progress,
+                      executor=executor, reader_options=reader_options, retries=retries,
+                      scheduler=scheduler, scheduler_file=scheduler_file,
+                      worker_timeout=worker_timeout, retry_failed=retry_failed)
+    finally:
+        lock.release()
+
+
+def _build(reader, config: BuildConfig, out: Path, t0: float, *, workers, limit, overwrite,
+           verify, progress, executor, reader_options, retries, scheduler, scheduler_file,
+           worker_timeout, retry_failed) -> BuildReport:
+    """:func:`run_build` once ``out`` is claimed and locked."""
     (out / "shards").mkdir(parents=True, exist_ok=True)
     (out / "cache" / "double_sided").mkdir(parents=True, exist_ok=True)
     ids = list(reader.sample_ids())
@@ -140,7 +190,7 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     chash = config_hash(identity)
     build_json = out / "build.json"
     if build_json.exists():
-        old = json.loads(build_json.read_text())
+        old = _read_build_json(build_json, overwrite)
         if old.get("config_hash") != chash:
             if not overwrite:
                 why = (f"format version {old.get('format_version')}, this sdfprep writes "
@@ -148,11 +198,10 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
                        else "another configuration")
                 raise ConfigError(
                     f"{out} holds a build with {why} (hash "
-                    f"{old.get('config_hash', '?')[:12]} != {chash[:12]}); use a new output "
-                    f"directory or --overwrite to replace it")
+                    f"{str(old.get('config_hash', '?'))[:12]} != {chash[:12]}); use a new "
+                    f"output directory or --overwrite to replace it")
             log.warning("overwriting %s (configuration changed)", out)
-            for p in (out / "shards").iterdir():
-                p.unlink()
+            _clear_build(out)
     _write_json(build_json, {**identity, "config_hash": chash, "sdfprep_version": __version__,
                              "reader": getattr(reader, "describe", lambda: {})()})
     _remove_temporaries(out)
@@ -218,16 +267,91 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     return report
 
 
+def _claim_output(out: Path):
+    """Refuse a directory sdfprep does not own, lock it, and mark it as a build.
+
+    Returns the held :class:`~sdfprep._files.DirectoryLock` (the caller releases it).
+    """
+    marker = out / MARKER
+    try:
+        # the lock file and a marker being written by a build starting at the same time
+        empty = is_empty_dir(out, lambda name: name == LOCK or name.startswith(MARKER + "."))
+    except NotADirectoryError:
+        raise ConfigError(f"--out {out} exists and is not a directory") from None
+    legacy = (not empty and not marker.exists() and (out / "build.json").is_file()
+              and (out / "shards").is_dir())
+    if not empty and not marker.is_file() and not legacy:
+        raise ConfigError(
+            f"{out} is not empty and is not an sdfprep build (no {MARKER} marker); refusing "
+            "to write into it: give a new or empty directory as --out")
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        lock = lock_directory(out / LOCK)
+    except LockHeld as e:
+        raise ConfigError(f"another build is running in {out} ({e.holder or 'pid unknown'}); "
+                          "wait for it to finish or use another --out") from None
+    try:
+        if not marker.is_file():
+            if legacy:
+                log.info("%s: a build from before the %s marker; marking it", out, MARKER)
+            atomic_write_json(marker, {"format": "sdfprep-build",
+                                       "format_version": FORMAT_VERSION,
+                                       "sdfprep_version": __version__,
+                                       "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+                              indent=1)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
+
+
+def _read_build_json(path: Path, overwrite: bool) -> dict:
+    """The previous build's identity; ``{}`` (replaced) if unreadable and ``overwrite``."""
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(old, dict):
+            raise ValueError(f"a JSON {type(old).__name__}, not an object")
+    except (OSError, ValueError) as e:  # JSONDecodeError and UnicodeDecodeError included
+        if overwrite:
+            log.warning("%s is unreadable (%s); overwriting the build", path, e)
+            return {}
+        raise ConfigError(f"{path} is corrupt ({e}); rerun with --overwrite to replace this "
+                          "build, or use another output directory") from None
+    return old
+
+
+def _clear_build(out: Path) -> None:
+    """Delete what a build wrote (``--overwrite``): shard files, records and their
+    temporaries in ``shards/``, the manifest and scale files. Anything else stays."""
+    left = []
+    for p in sorted((out / "shards").iterdir()):
+        if ((_SHARD_FILE.fullmatch(p.name) or _SHARD_TEMP.fullmatch(p.name))
+                and (p.is_symlink() or not p.is_dir())):
+            p.unlink(missing_ok=True)
+        else:
+            left.append(p.name)
+    for name in _TOP_FILES:
+        (out / name).unlink(missing_ok=True)
+        for stale in out.glob(f"{name}.tmp-*"):
+            stale.unlink(missing_ok=True)
+    if left:
+        log.warning("overwrite: left %d entr%s in %s that sdfprep did not write: %s", len(left),
+                    "y" if len(left) == 1 else "ies", out / "shards", ", ".join(left))
+
+
 def _remove_temporaries(out: Path) -> None:
-    """Delete half-written files (``*.tmp*``) in ``out/shards``: none can still be published.
+    """Delete half-written shard files and records (``shard-NNNNN.h5.tmp*``,
+    ``shard-NNNNN.json.tmp*``) in ``out/shards``: none can still be published. Other files
+    are not sdfprep's and stay.
 
     At the start of a run they are left by a killed build; at the end by workers that died
     mid-shard. A task the driver has lost that is still writing on a cluster then fails its
     rename, which is harmless: its shard was resubmitted.
     """
     for stale in (out / "shards").glob("*.tmp*"):
-        log.debug("removing the temporary file %s", stale)
-        stale.unlink(missing_ok=True)
+        if _SHARD_TEMP.fullmatch(stale.name) and (stale.is_symlink() or not stale.is_dir()):
+            log.debug("removing the temporary file %s", stale)
+            stale.unlink(missing_ok=True)
 
 
 def _check_published(out: Path, records: dict, chunks, chash: str, failed: dict) -> None:
