@@ -402,11 +402,14 @@ def _print_stats(s: dict) -> None:
               help="The reference's data/<dataset>/<split> folder.")
 @click.option("--no-images", is_flag=True, help="Do not write rgb/<id>.jpg (alignsdf).")
 @click.option("--limit", type=int, default=None, help="Only the first N kept samples.")
-def export_cmd(out_dir, fmt, to_dir, no_images, limit) -> None:
+@click.option("--overwrite", is_flag=True,
+              help="Write into a non-empty --to (files of the same names are replaced, others "
+                   "stay); without it a non-empty --to is refused.")
+def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite) -> None:
     """Write a build in the layout existing AlignSDF / gSDF training code reads."""
     from sdfprep.export import export
 
-    kw = {"limit": limit}
+    kw = {"limit": limit, "overwrite": overwrite}
     if fmt == "alignsdf":
         kw["images"] = not no_images
     r = export(out_dir, to_dir, format=fmt, **kw)

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._files import is_empty_dir
 from ._optional import require
 from .errors import ConfigError, DatasetError
 from .train.reader import ShardReader, resolve_source
@@ -74,6 +75,22 @@ def _inside(root: Path, path: Path) -> Path:
     if not path.resolve().is_relative_to(root.resolve()):
         raise DatasetError(f"{path}: resolves outside the export directory {root}")
     return path
+
+
+def _check_target(to: Path, overwrite: bool) -> None:
+    """Refuse a non-empty export directory unless ``overwrite`` (two exports would mix)."""
+    try:
+        empty = is_empty_dir(to)
+    except NotADirectoryError:
+        raise ConfigError(f"export target {to} exists and is not a directory") from None
+    if not empty:
+        if not overwrite:
+            raise ConfigError(
+                f"export target {to} is not empty: exporting into it would mix two exports; "
+                "give a new or empty directory, or --overwrite (overwrite=True) to write "
+                "into it anyway")
+        log.warning("exporting into the non-empty %s (overwrite): files of the same names "
+                    "are replaced, others stay", to)
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -192,7 +209,7 @@ def _write_splits(to: Path, dataset: str, split: str, ids: list, rgb_prefix: str
 
 def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=None,
                     rgb_prefix: str | None = None, limit: int | None = None,
-                    progress=None) -> dict:
+                    progress=None, overwrite: bool = False) -> dict:
     """Write a build in AlignSDF's per-sample layout (``sdf_hand``, ``sdf_obj``, ``norm``,
     ``meta``, ``rgb``, split files).
 
@@ -201,7 +218,8 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
     out_dir : path
         A build output directory (or shard file(s); see :func:`resolve_source`).
     to_dir : path
-        The reference's ``data/<dataset>/<split>`` folder. Existing files are replaced.
+        The reference's ``data/<dataset>/<split>`` folder: new or empty (ConfigError
+        otherwise), unless ``overwrite``.
     images : bool
         Write ``rgb/<id>.jpg`` from the embedded JPEGs (a build with ``--no-images`` has none).
     object_vertices : callable, optional
@@ -214,6 +232,9 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
         Export only the first ``limit`` kept samples.
     progress : callable, optional
         Called as ``progress(done, total)`` after each sample.
+    overwrite : bool
+        Write into a non-empty ``to_dir``: files of the same names are replaced, other files
+        stay (so two exports may mix).
 
     Returns
     -------
@@ -235,6 +256,7 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
     for i in range(n):  # every id checked before anything is written
         checked_sample_id(index.sample_id[i], index.shard_paths[int(index.shard[i])])
     to = Path(to_dir)
+    _check_target(to, overwrite)
     for d in ("sdf_hand", "sdf_obj", "norm", "meta") + (("rgb",) if images else ()):
         (to / d).mkdir(parents=True, exist_ok=True)
     reader = ShardReader(index.shard_paths)
@@ -286,19 +308,21 @@ def _lmdb_sdf(s: _Sample, mesh: str) -> tuple[np.ndarray, int, int]:
 
 
 def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertices=None,
-                     map_size: int = 1 << 40) -> dict:
+                     map_size: int = 1 << 40, overwrite: bool = False) -> dict:
     """Write gSDF/AlignSDF's LMDB packing (AlignSDF ``tools/create_lmdb.py``): ``sdf_hand.lmdb``,
     ``sdf_obj.lmdb`` (float32 (20000, 6) per id: rows pos then neg, zero-padded; hand:
     [x, y, z, sdf_hand, sdf_obj, coarse label], object: [x, y, z, sdf_hand, sdf_obj, hand
     coarse label]), ``norm.lmdb`` (float32 (4,) offset + scale), ``meta.lmdb`` (float32
     (61, 3)), ``rgb.lmdb`` (decoded BGR uint8 pixels, as ``cv2.imread``), each with a
-    ``meta_info.json``. Needs the ``lmdb`` package."""
+    ``meta_info.json``. Needs the ``lmdb`` package. ``to_dir`` must be new or empty
+    (ConfigError otherwise) unless ``overwrite``."""
     lmdb = require("lmdb")
     index = resolve_source(out_dir)
     n = len(index) if limit is None else min(limit, len(index))
     for i in range(n):  # ids become LMDB keys and split-file entries: checked first
         checked_sample_id(index.sample_id[i], index.shard_paths[int(index.shard[i])])
     to = Path(to_dir)
+    _check_target(to, overwrite)
     to.mkdir(parents=True, exist_ok=True)
     names = ("sdf_hand", "sdf_obj", "norm", "meta", "rgb")
     envs = {nm: lmdb.open(str(to / f"{nm}.lmdb"), map_size=map_size) for nm in names}
@@ -347,11 +371,13 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
     return {"samples": n, "to_dir": str(to), "dataset": index.dataset, "split": index.split}
 
 
-def export(out_dir, to_dir, format: str = "alignsdf", **kwargs) -> dict:
+def export(out_dir, to_dir, format: str = "alignsdf", *, overwrite: bool = False,
+           **kwargs) -> dict:
     """Export a build: ``format`` = ``"alignsdf"`` (:func:`export_alignsdf`) or
-    ``"gsdf-lmdb"`` (:func:`export_gsdf_lmdb`, needs ``lmdb``)."""
+    ``"gsdf-lmdb"`` (:func:`export_gsdf_lmdb`, needs ``lmdb``). A non-empty ``to_dir`` is
+    refused (ConfigError) unless ``overwrite``."""
     if format == "alignsdf":
-        return export_alignsdf(out_dir, to_dir, **kwargs)
+        return export_alignsdf(out_dir, to_dir, overwrite=overwrite, **kwargs)
     if format == "gsdf-lmdb":
-        return export_gsdf_lmdb(out_dir, to_dir, **kwargs)
+        return export_gsdf_lmdb(out_dir, to_dir, overwrite=overwrite, **kwargs)
     raise ConfigError(f"export format must be one of {FORMATS}, got {format!r}")
