@@ -86,10 +86,26 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     max_samples : int
         Kept samples read for the SDF histograms (evenly spaced over the build).
     check : bool
-        Also verify the output (see :func:`check_output`); the result is under "check".
+        Also verify the output (see :func:`check_output`), FIRST: the result is under
+        "check". If the statistics then cannot be computed (a damaged shard), the
+        DatasetError lists what the check found.
     """
     out = Path(out_dir)
     m = load_manifest(out)
+    if check:
+        verified = check_output(out, m)
+        try:
+            result = _compute_stats(out, m, max_samples)
+        except (DatasetError, OSError) as exc:
+            found = "; ".join(verified["problems"][:10]) or "no problem found by the check"
+            raise DatasetError(f"{out}: statistics failed ({exc}); the output check found "
+                               f"{len(verified['problems'])} problem(s): {found}") from exc
+        result["check"] = verified
+        return result
+    return _compute_stats(out, m, max_samples)
+
+
+def _compute_stats(out: Path, m: dict, max_samples: int) -> dict:
     cols = m["samples"]
     status = np.asarray(cols["status"])
     kept = status == "kept"
@@ -162,8 +178,6 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     result["twins"] = _twin_summary(cols, kept)
     if "filter_chain" in m:
         result["filter_chain"] = m["filter_chain"]
-    if check:
-        result["check"] = check_output(out, m)
     return result
 
 

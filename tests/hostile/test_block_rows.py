@@ -62,3 +62,12 @@ def test_forged_block_rows_are_a_clear_error(small_build, tmp_path, name):
 
     with pytest.raises(DatasetError, match="block_rows"):
         HandObjectSDFDataset(build, augment=False, image=False)[0]
+
+
+def test_stats_check_runs_first_and_names_what_it_found(small_build, tmp_path, capsys):
+    from sdfprep.cli.main import main
+
+    build, shard = forge(small_build, tmp_path, EDITS["stop past the end"])
+    assert main(["stats", str(build), "--check"]) == 1
+    err = capsys.readouterr().err
+    assert "statistics failed" in err and "block_rows" in err and "problem(s)" in err
