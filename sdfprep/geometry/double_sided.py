@@ -243,12 +243,17 @@ def _verdict(obs, wrong, bad, n_tri, config, digest) -> DoubleSidedResult:
     )
 
 
-def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
-             traversal: str = "adaptive") -> tuple[int, int, int]:
-    """(observations, wrong observations, bad triangles) of one mesh.
+def normalised_mesh(v: np.ndarray, f: np.ndarray):
+    """The mesh normalised on its own (box centre, radius = max vertex distance x 1.03).
 
-    ``traversal="robust"`` casts every ray with Embree's robust traversal (the tests compare
-    it with the default "adaptive" scheme described below).
+    Returns
+    -------
+    vn : (V, 3) float64
+        Normalised vertices (inside the unit sphere).
+    norm : (F,) float64
+        Twice each triangle's area, normalised units.
+    unit : (F, 3) float64
+        Unit normals following the winding (zero for degenerate triangles).
     """
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
     radius = float(np.linalg.norm(v - centre, axis=1).max()) * NORMALISATION_BUFFER
@@ -256,6 +261,37 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
     normals = face_cross(vn, f)
     norm = np.linalg.norm(normals, axis=1)
     unit = np.divide(normals, norm[:, None], out=np.zeros_like(normals), where=norm[:, None] > 0)
+    return vn, norm, unit
+
+
+def view_ray_origins(vn: np.ndarray, view: np.ndarray, pix: np.ndarray):
+    """(N, 3) float32 origins of one view's orthographic rays that can hit the mesh, or None.
+
+    ``view`` is the unit camera direction (rays travel along ``-view``), ``pix`` the pixel
+    centres in [-1, 1] (``resolution`` of them). Only the pixels inside the mesh's projected
+    bounding rectangle are cast; pixel (row r, column c) starts at camera + x_c e1 + y_r e2.
+    """
+    res = len(pix)
+    e1, e2 = _image_basis(-view)
+    pu, pv = vn @ e1, vn @ e2
+    cols = _pixel_range(pu.min(), pu.max(), res)
+    rows = _pixel_range(pv.min(), pv.max(), res)
+    if cols is None or rows is None:
+        return None
+    camera = view * DOUBLE_SIDED_CAMERA_DISTANCE
+    row_part = (pix[rows[0]:rows[1], None] * e2 + camera).astype(np.float32)
+    col_part = (pix[cols[0]:cols[1], None] * e1).astype(np.float32)
+    return (row_part[:, None, :] + col_part[None, :, :]).reshape(-1, 3)
+
+
+def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
+             traversal: str = "adaptive") -> tuple[int, int, int]:
+    """(observations, wrong observations, bad triangles) of one mesh.
+
+    ``traversal="robust"`` casts every ray with Embree's robust traversal (the tests compare
+    it with the default "adaptive" scheme described below).
+    """
+    vn, norm, unit = normalised_mesh(v, f)
 
     # Barycentric margin equal to DOUBLE_SIDED_EDGE_EPS normalised units from each edge.
     edge_len = np.linalg.norm(vn[f[:, [1, 2, 0]]] - vn[f], axis=2).max(axis=1)
@@ -293,18 +329,9 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
     cast_robust = False
     for view in fibonacci_sphere(config.views):
         direction = -view  # rays travel from the camera towards the centre
-        e1, e2 = _image_basis(direction)
-        # Only the pixels inside the mesh's projected bounding rectangle can hit it.
-        pu, pv = vn @ e1, vn @ e2
-        cols = _pixel_range(pu.min(), pu.max(), res)
-        rows = _pixel_range(pv.min(), pv.max(), res)
-        if cols is None or rows is None:
+        origins = view_ray_origins(vn, view, pix)
+        if origins is None:
             continue
-        # origin of pixel (row r, column c) = camera + x_c e1 + y_r e2, summed by broadcasting
-        camera = view * DOUBLE_SIDED_CAMERA_DISTANCE
-        row_part = (pix[rows[0]:rows[1], None] * e2 + camera).astype(np.float32)
-        col_part = (pix[cols[0]:cols[1], None] * e1).astype(np.float32)
-        origins = (row_part[:, None, :] + col_part[None, :, :]).reshape(-1, 3)
         ray_dir = direction.astype(np.float32)[None, :]  # one direction for all rays
         cos = unit @ direction  # per triangle, constant within an orthographic view
         back_tri = np.append(cos > 0, False)  # index -1 (a miss) is not a back face

@@ -43,13 +43,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..tolerances import (
-    DOUBLE_SIDED_CAMERA_DISTANCE,
     DOUBLE_SIDED_GRAZING_COS,
-    NORMALISATION_BUFFER,
     TWIN_VIEW_RESOLUTION,
     TWIN_VIEWS,
 )
-from .mesh import face_cross
 
 log = logging.getLogger(__name__)
 
@@ -294,14 +291,9 @@ def _visibility(v, faces, views, resolution):
     not importable); grazing hits are ignored.
     "Front" is the side the stored winding's normal points to.
     """
-    from .double_sided import _image_basis, _make_caster, _pixel_range, fibonacci_sphere
+    from .double_sided import _make_caster, fibonacci_sphere, normalised_mesh, view_ray_origins
 
-    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
-    radius = float(np.linalg.norm(v - centre, axis=1).max()) * NORMALISATION_BUFFER
-    vn = (v - centre) / radius
-    normals = face_cross(vn, faces)
-    norm = np.linalg.norm(normals, axis=1)
-    unit = np.divide(normals, norm[:, None], out=np.zeros_like(normals), where=norm[:, None] > 0)
+    vn, _, unit = normalised_mesh(v, faces)
     caster = _make_caster("auto", vn, faces, robust=True)  # Embree, else open3d
     n_f = len(faces)
     front = np.zeros(n_f, np.int64)
@@ -309,15 +301,9 @@ def _visibility(v, faces, views, resolution):
     pix = (np.arange(resolution, dtype=np.float64) + 0.5) / resolution * 2.0 - 1.0
     for view in fibonacci_sphere(views):
         direction = -view
-        e1, e2 = _image_basis(direction)
-        cols = _pixel_range((vn @ e1).min(), (vn @ e1).max(), resolution)
-        rows = _pixel_range((vn @ e2).min(), (vn @ e2).max(), resolution)
-        if cols is None or rows is None:
+        origins = view_ray_origins(vn, view, pix)
+        if origins is None:
             continue
-        camera = view * DOUBLE_SIDED_CAMERA_DISTANCE
-        row_part = (pix[rows[0]:rows[1], None] * e2 + camera).astype(np.float32)
-        col_part = (pix[cols[0]:cols[1], None] * e1).astype(np.float32)
-        origins = (row_part[:, None, :] + col_part[None, :, :]).reshape(-1, 3)
         hits = np.asarray(caster.first_hits(origins, direction.astype(np.float32)[None, :],
                                             with_uv=False), np.int64)
         hits = hits[hits >= 0]
