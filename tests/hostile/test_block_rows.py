@@ -9,21 +9,7 @@ import pytest
 
 from sdfprep.errors import DatasetError
 from sdfprep.export import export
-from sdfprep.geometry.double_sided import DoubleSidedConfig
-from sdfprep.pipeline.config import BuildConfig
-from sdfprep.pipeline.run import run_build
 from sdfprep.stats import check_output, compute_stats
-
-from ..pipeline_fixtures import ToyReader
-
-
-@pytest.fixture(scope="module")
-def small_build(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hostile_rows") / "out"
-    run_build(ToyReader(n=2, objects=("mug", "can")),
-              BuildConfig(shard_size=2, double_sided=DoubleSidedConfig(views=20, resolution=80)),
-              out)
-    return out
 
 
 def forge(build, tmp_path, edit):
