@@ -222,12 +222,22 @@ class DexYCBReader:
                 hit = self._mano[side] = (model, faces, labels)
             return hit
 
+    def _cached(self, cache: dict, key, load):
+        """``cache[key]``, computed by ``load(key)`` on first use (outside the lock, so one
+        slow file does not block other threads; two threads may load it both, harmlessly)."""
+        with self._lock:
+            hit = cache.get(key)
+        if hit is None:
+            hit = load(key)
+            with self._lock:
+                cache[key] = hit
+        return hit
+
     def betas(self, mano_calib: str) -> np.ndarray:
         """(10,) float64 betas from ``calibration/mano_<mano_calib>/mano.yml``."""
-        with self._lock:
-            hit = self._betas.get(mano_calib)
-        if hit is not None:
-            return hit
+        return self._cached(self._betas, mano_calib, self._load_betas)
+
+    def _load_betas(self, mano_calib: str) -> np.ndarray:
         name = _plain_name(mano_calib, "DexYCB mano_calib")
         path = self.root / "calibration" / f"mano_{name}" / "mano.yml"
         data = load_yaml(path, "MANO calibration")
@@ -239,16 +249,13 @@ class DexYCBReader:
         if b.shape != (10,) or not np.all(np.isfinite(b)):
             raise DatasetError(f"{path}: 'betas' must be 10 finite floats, got shape {b.shape}")
         b.setflags(write=False)
-        with self._lock:
-            self._betas[mano_calib] = b
         return b
 
     def intrinsics(self, serial: str) -> np.ndarray:
         """(3, 3) float64 colour intrinsics of a camera (640 x 480), pixels."""
-        with self._lock:
-            hit = self._intr.get(serial)
-        if hit is not None:
-            return hit
+        return self._cached(self._intr, serial, self._load_intrinsics)
+
+    def _load_intrinsics(self, serial: str) -> np.ndarray:
         name = _plain_name(serial, "DexYCB camera serial")
         path = self.root / "calibration" / "intrinsics" / f"{name}_640x480.yml"
         data = load_yaml(path, "camera intrinsics")
@@ -262,8 +269,6 @@ class DexYCBReader:
         if not np.all(np.isfinite(K)) or fx <= 0 or fy <= 0:
             raise DatasetError(f"{path}: invalid intrinsics {K.tolist()}")
         K.setflags(write=False)
-        with self._lock:
-            self._intr[serial] = K
         return K
 
     def ycb_model(self, ycb_id: int) -> tuple[np.ndarray, np.ndarray]:
@@ -278,10 +283,9 @@ class DexYCBReader:
         return self._ycb_entry(ycb_id)[:2]
 
     def _ycb_entry(self, ycb_id: int):
-        with self._lock:
-            hit = self._ycb.get(ycb_id)
-        if hit is not None:
-            return hit
+        return self._cached(self._ycb, ycb_id, self._load_ycb)
+
+    def _load_ycb(self, ycb_id: int):
         from ..shapenet import parse_obj
 
         name = YCB_CLASSES[ycb_id]
@@ -291,10 +295,7 @@ class DexYCBReader:
         v, f = parse_obj(str(path), f"YCB model {name}")
         v.setflags(write=False)
         f.setflags(write=False)
-        entry = (v, f, str(path))
-        with self._lock:
-            self._ycb[ycb_id] = entry
-        return entry
+        return (v, f, str(path))
 
     # ------------------------------------------------------------------ per sample
     def labels_path(self, sample) -> Path:
