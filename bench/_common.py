@@ -91,10 +91,14 @@ def synthetic_build(tmp: Path) -> Path:
         shard_size=8, double_sided=DoubleSidedConfig(views=20, resolution=100)))[1]
 
 
-def tile_shard(src_path: Path, dst_path: Path, n: int) -> None:
+def tile_shard(src_path: Path, dst_path: Path, n: int, checksums: bool | None = None) -> None:
     """A shard of ``n`` samples: the source's samples repeated, stored exactly as the
-    source stores them (format 2: chunk-aligned blocks, filters and chunks copied)."""
+    source stores them (format 2: chunk-aligned blocks, filters and chunks copied).
+    ``checksums``: Fletcher-32 on every dataset (True), on none (False), or as the source
+    (None)."""
     import h5py
+
+    from sdfprep.store.shard import _create_checked_integer_points
 
     with h5py.File(src_path, "r") as src, h5py.File(dst_path, "w") as dst:
         m = int(src.attrs["n_samples"])
@@ -113,7 +117,15 @@ def tile_shard(src_path: Path, dst_path: Path, n: int) -> None:
             d = src[name]
             data = d[()]
             parts = [data[first[r]:end[r]] for r in rep]
-            dst.create_dataset(name, data=np.concatenate(parts), **_filters(d))
+            kw = _filters(d, checksums)
+            if kw.get("fletcher32") and kw.get("scaleoffset") is not None:
+                # h5py refuses this pair; the store builds it with HDF5's own calls
+                _create_checked_integer_points(dst, d.dtype)
+                out = dst[name]
+                out.resize(sum(len(p) for p in parts), axis=0)
+                out[...] = np.concatenate(parts)
+            else:
+                dst.create_dataset(name, data=np.concatenate(parts), **kw)
         dst.attrs["n_points"] = int(starts[-1])
         g = dst.create_group("samples")
         for name in src["samples"]:
@@ -127,9 +139,11 @@ def tile_shard(src_path: Path, dst_path: Path, n: int) -> None:
             dst.create_dataset(f"{name}_offsets", data=np.concatenate([[0], np.cumsum(lens)]))
 
 
-def _filters(ds):
+def _filters(ds, checksums: bool | None = None):
     """The chunking and filter keywords of an h5py dataset, for ``create_dataset``."""
     kw = {"chunks": ds.chunks}
+    if ds.fletcher32 if checksums is None else checksums:
+        kw["fletcher32"] = True
     if ds.compression:
         kw["compression"] = ds.compression
         if ds.compression_opts is not None:

@@ -18,6 +18,9 @@ For comparison, the same points are also written in the previous layout (format 
 scale-offset, 256-row chunks, blocks not chunk-aligned) and read with plain h5py windows at
 random offsets, alternating with the format-2 baseline in the same run.
 
+The cost of integrity: the same tiled shard with and without HDF5 Fletcher-32 checksums
+(every build writes them), h5py baseline and Dataset reads alternated in the same run.
+
 Run:  .venv/bin/python bench/bench_read.py [--out BUILD] [--samples 200] [--reads 1500]
 """
 
@@ -177,7 +180,9 @@ def main(argv=None) -> int:
         print(f"tiled to {args.samples} samples; {args.reads} random reads, each drawing new "
               f"windows; 1 thread/process; cpu count {os.cpu_count()}")
         path = tmp / "tiled.h5"
-        tile_shard(src, path, args.samples)
+        tile_shard(src, path, args.samples, checksums=True)
+        nock = tmp / "tiled_no_checksums.h5"
+        tile_shard(src, nock, args.samples, checksums=False)
         old = tmp / "format1.h5"
         format1_shard(path, old)
         mb = path.stat().st_size / 2 ** 20
@@ -190,6 +195,14 @@ def main(argv=None) -> int:
         dsr = bench_dataset(path, args.reads, scale)
         img = bench_image(path, min(args.reads, 500), scale)
         ld = bench_loader(path, args.reads * 2, scale, workers=2)
+        # Fletcher-32 on every dataset (what builds write) against none, same layout and
+        # bytes otherwise; alternated so that drift hits both alike.
+        ck_base, nock_base, ck_ds, nock_ds = [], [], [], []
+        for r in range(3):
+            nock_base.append(bench_h5py(nock, args.reads, seed=10 + r))
+            ck_base.append(bench_h5py(path, args.reads, seed=10 + r))
+            nock_ds.append(bench_dataset(nock, args.reads // 2, scale, seed=r))
+            ck_ds.append(bench_dataset(path, args.reads // 2, scale, seed=r))
         b_old, b_new = float(np.median(base_old)), float(np.median(base))
         print(f"\n{'layout':26s} {'file MiB':>11s} {'h5py base':>10s} {'dataset':>9s} "
               f"{'ratio':>6s} {'image':>7s} {'2 workers':>10s} {'per wkr':>8s}   (samples/s)")
@@ -202,6 +215,10 @@ def main(argv=None) -> int:
               f"{[round(x) for x in base_old]})")
         print("ratio = dataset / format-2 h5py baseline (same bytes); goal: >= 1500 "
               "samples/s per worker for the points")
+        med = [float(np.median(x)) for x in (ck_base, nock_base, ck_ds, nock_ds)]
+        print(f"\nchecksums (Fletcher-32 on every dataset) / none, same run, median of 3 "
+              f"alternating runs: h5py {med[0]:.0f} / {med[1]:.0f} = {med[0] / med[1]:.3f}; "
+              f"dataset {med[2]:.0f} / {med[3]:.0f} = {med[2] / med[3]:.3f}")
     return 0
 
 

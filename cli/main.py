@@ -16,7 +16,13 @@ import click
 
 import sdfprep
 from sdfprep.errors import SdfprepError
+from sdfprep.pipeline.config import BuildConfig
 from sdfprep.tolerances import CONTACT_THRESHOLD_M
+
+from .eval_cmds import evaluate_cmd
+
+#: Option defaults come from the config dataclass (one place).
+_BUILD_DEFAULTS = BuildConfig()
 
 log = logging.getLogger("sdfprep.cli")
 
@@ -79,9 +85,22 @@ def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool) -> None:
     from sdfprep.geometry.report import mesh_report
     from sdfprep.io_mesh import load_mesh_file
 
-    v, f = load_mesh_file(mesh_file)
-    report = {"file": mesh_file, **mesh_report(v, f, double_sided=not no_double_sided,
-                                                name=mesh_file)}
+    # A file name is bytes and need not be UTF-8: Python passes undecodable bytes on as lone
+    # surrogates (b"\xff" -> "\udcff"), which no UTF-8 output can encode (click.echo raised
+    # UnicodeEncodeError). Shown (text, JSON, error messages) with them escaped:
+    # "mesh_\xff.obj"; the file is opened by its real name.
+    def shown(text: str) -> str:
+        return text.encode(sys.getfilesystemencoding(), "surrogateescape").decode(
+            sys.getfilesystemencoding(), "backslashreplace")
+
+    name = shown(mesh_file)
+    try:
+        v, f = load_mesh_file(mesh_file)
+        report = {"file": name, **mesh_report(v, f, double_sided=not no_double_sided,
+                                               name=name)}
+    except SdfprepError as exc:  # printed by main(): the message names the file as given
+        exc.args = (shown(str(exc)),)
+        raise
     if as_json:
         click.echo(json.dumps(report, indent=2))
         return
@@ -164,6 +183,25 @@ def build_options(fn):
                      show_default=True,
                      help="Reject a sample when fewer than this fraction of the points drawn "
                           "near a mesh's surface are inside it (no mesh without an inside)."),
+        click.option("--ids", "ids_file", default=None,
+                     type=click.Path(exists=True, dir_okay=False),
+                     help="Build exactly the samples of a published id list (AlignSDF "
+                          "experiments/splits/*.json or input/*.json, gSDF splits/*.json, or "
+                          "a text file of ids). A listed sample a filter would reject is "
+                          "built anyway and flagged in the manifest with that filter."),
+        click.option("--wrist-cap", type=click.Choice(["reference", "single_fan"]),
+                     default="reference", show_default=True,
+                     help="How the MANO hand's wrist is closed: the reference's two fans "
+                          "from loop vertices 122 and 215 (AlignSDF/gSDF), or sdfprep's "
+                          "earlier single fan (docs/mano.md)."),
+        click.option("--hand-labels", default=None, type=click.Path(exists=True,
+                                                                      dir_okay=False),
+                     help="Your copy of the reference's face2label_sealed.npy (hand-part "
+                          "labels per face); default: labels from MANO's skinning weights."),
+        click.option("--no-plausibility-check", is_flag=True,
+                     help="Keep samples whose dataset wrist joint disagrees with the wrist of "
+                          "their own MANO hand (ObMan > 5 mm, DexYCB > 1 mm); rejected as "
+                          "implausible_hand by default."),
         click.option("--overwrite", is_flag=True,
                      help="Replace an output built with a different configuration."),
         click.option("--no-verify", is_flag=True,
@@ -193,23 +231,27 @@ def _build_config(kw: dict, **extra):
         precision=kw["precision"], embed_images=not kw["no_images"],
         reject_double_sided=not kw["keep_double_sided"],
         min_inside_fraction=kw["min_inside_fraction"],
+        check_plausibility=not kw["no_plausibility_check"],
+        flag_only=bool(kw["ids_file"]),
         double_sided=DoubleSidedConfig(views=kw["double_sided_views"],
                                        resolution=kw["double_sided_resolution"]),
         **extra)
 
 
-def _run(reader, config, kw: dict, reader_options: dict):
+def _run(reader, config, kw: dict):
     from sdfprep.pipeline.run import run_build
+    from sdfprep.store import Manifest
 
     if not kw["out_dir"]:
         raise click.UsageError("--out is required")
+    id_list = _id_list(reader, kw)
     progress = _Progress(f"{reader.dataset} {reader.split}")
     try:
         report = run_build(reader, config, kw["out_dir"], workers=kw["workers"],
-                           limit=kw["limit"], overwrite=kw["overwrite"],
+                           limit=kw["limit"], id_list=id_list, overwrite=kw["overwrite"],
                            verify=not kw["no_verify"], progress=progress,
                            retry_failed=kw["retry_failed"],
-                           reader_options=reader_options, scheduler=kw["scheduler"],
+                           scheduler=kw["scheduler"],
                            scheduler_file=kw["scheduler_file"])
     finally:
         progress.close()
@@ -219,13 +261,28 @@ def _run(reader, config, kw: dict, reader_options: dict):
     sf = f"{report.scale_factor:.4f}" if report.scale_factor else "n/a (nothing kept)"
     click.echo(f"  scale factor {sf}; shards built {report.shards_built}, reused "
                f"{report.shards_reused}; {report.seconds:.1f} s -> {report.out_dir}")
-    chain = json.loads((Path(report.out_dir) / "manifest.json").read_text())["filter_chain"]
+    chain = Manifest.load(report.out_dir).filter_chain
     click.echo("  filter chain: " + " -> ".join(f"{k} {v}" for k, v in chain))
     if report.failed:
         for sid, why in report.failures[:5]:
             click.echo(f"  failed {sid}: {why}", err=True)
         raise _BuildFailed(report.failed, report.out_dir)
     return report
+
+
+def _id_list(reader, kw: dict):
+    """The ``--ids`` list, DexYCB keys resolved to toolkit indices; None without it."""
+    if not kw.get("ids_file"):
+        return None
+    from sdfprep.datasets.idlists import read_id_list, resolve_dexycb_keys
+
+    listed = read_id_list(kw["ids_file"])
+    if listed.kind == "dexycb_key":
+        listed, unknown = resolve_dexycb_keys(listed, reader.index())
+        if unknown:
+            click.echo(f"  {len(unknown)} listed key(s) name no frame of this split, e.g. "
+                       f"{unknown[0]}", err=True)
+    return listed
 
 
 class _BuildFailed(SdfprepError):
@@ -251,8 +308,9 @@ def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
     from sdfprep.datasets.obman import ObManConfig, ObManReader
 
     reader = ObManReader(ObManConfig(obman_root=obman_root, shapenet_root=shapenet_root,
-                                     mano_root=mano_root, split=split))
-    _run(reader, _build_config(kw), kw, reader_options={})
+                                     mano_root=mano_root, split=split,
+                                     wrist_cap=kw["wrist_cap"], hand_labels=kw["hand_labels"]))
+    _run(reader, _build_config(kw), kw)
 
 
 @cli.command("build-dexycb")
@@ -268,10 +326,11 @@ def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
               show_default=True)
 @click.option("--sides", type=click.Choice(["right", "left", "both"]), default="right",
               show_default=True, help="Which hands to keep (the paper: right).")
-@click.option("--contact-rule", type=click.Choice(["mesh", "vertex"]), default="mesh",
-              show_default=True,
-              help="mesh: python-fcl mesh-to-mesh distance (the paper's definition); vertex: "
-                   "KD-tree vertex-to-vertex distance (what the released id lists used).")
+@click.option("--contact-rule", type=click.Choice(["vertex", "mesh"]),
+              default=_BUILD_DEFAULTS.contact_rule, show_default=True,
+              help="vertex: KD-tree vertex-to-vertex distance (what produced the released "
+                   "AlignSDF/gSDF id lists, hence the default); mesh: python-fcl mesh-to-mesh "
+                   "distance (the paper's sentence). --dry-run prints the counts of both.")
 @click.option("--contact-threshold-mm", type=float, default=CONTACT_THRESHOLD_M * 1e3,
               show_default=True,
               help="Keep a frame when hand and object are at most this far apart.")
@@ -279,42 +338,52 @@ def build_obman(obman_root, shapenet_root, mano_root, split, **kw) -> None:
               help="Only list the split and print the count after each filter (no sampling).")
 @click.option("--export-ids", type=click.Path(dir_okay=False), default=None,
               help="Write the kept ids as a JSON list of 8-digit toolkit indices.")
+@click.option("--frame-step", type=click.IntRange(1, 1000), default=1, show_default=True,
+              help="Keep every N-th frame of each sequence and camera (gSDF's S0 lists: 5).")
 @click.option("--non-strict", is_flag=True,
               help="Accept a tree without the official 10 x 100 sequences (indices are then "
                    "not the toolkit's).")
 @build_options
 def build_dexycb(dexycb_root, mano_root, setup, subset, sides, contact_rule,
-                 contact_threshold_mm, dry_run, export_ids, non_strict, **kw) -> None:
+                 contact_threshold_mm, dry_run, export_ids, frame_step, non_strict,
+                 **kw) -> None:
     """Build DexYCB SDF shards of an official split (right hands, 5 mm contact by default)."""
     from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader, count_filters, export_id_list
 
     side_tuple = ("right", "left") if sides == "both" else (sides,)
     reader = DexYCBReader(DexYCBConfig(dexycb_root=dexycb_root, mano_root=mano_root,
                                        setup=setup.lower(), subset=subset, sides=side_tuple,
-                                       strict=not non_strict))
+                                       strict=not non_strict, frame_step=frame_step,
+                                       wrist_cap=kw["wrist_cap"],
+                                       hand_labels=kw["hand_labels"]))
     threshold = contact_threshold_mm / 1000.0
     if dry_run:
         ids = reader.sample_ids()
         if kw["limit"] is not None:
             ids = ids[:kw["limit"]]
         fc = count_filters(reader, contact_rule=contact_rule, threshold=threshold,
-                           workers=kw["workers"], sample_ids=ids)
+                           workers=kw["workers"], sample_ids=ids,
+                           plausibility=not kw["no_plausibility_check"])
         click.echo(f"DexYCB {reader.split} (dry run): " +
                    " -> ".join(f"{k} {v}" for k, v in fc.chain()))
         if fc.errors:
             click.echo(f"  {fc.errors} sample(s) could not be read (see the log)", err=True)
         other = "vertex" if contact_rule == "mesh" else "mesh"
         click.echo(f"  with --contact-rule {other}: {len(fc.kept_ids_under(other))} kept")
+        listed = _id_list(reader, kw)
+        if listed is not None:
+            kept, names = set(fc.kept_ids), set(listed.ids)
+            click.echo(f"  id list {listed.path} ({len(names)} ids): {len(kept & names)} "
+                       f"listed and kept, {len(names - kept)} listed but not kept, "
+                       f"{len(kept - names)} kept but not listed")
         if export_ids:
             click.echo(f"  wrote {export_id_list(fc.kept_ids, export_ids)}")
         return
     config = _build_config(kw, contact_threshold=threshold, contact_rule=contact_rule)
-    report = _run(reader, config, kw, reader_options={"sides": list(side_tuple),
-                                                      "strict": not non_strict})
-    manifest = json.loads((Path(report.out_dir) / "manifest.json").read_text())
-    kept = [i for i, st in zip(manifest["samples"]["id"], manifest["samples"]["status"],
-                               strict=True)
-            if st == "kept"]
+    report = _run(reader, config, kw)
+    from sdfprep.store import Manifest
+
+    kept = [sid for sid, _, _ in Manifest.load(report.out_dir).kept()]
     path = export_id_list(kept, export_ids or Path(report.out_dir) / f"{reader.split}_ids.json")
     click.echo(f"  kept ids: {path}")
 
@@ -379,6 +448,35 @@ def _print_stats(s: dict) -> None:
         click.echo(f"  scale factor {sc['scale_factor']:.4f} (max inside radius "
                    f"{sc['max_inside_radius_m'] * 1e3:.1f} mm); per-sample 1/r: min {q['q0']:.3f},"
                    f" 1% {q['q0.01']:.3f}, median {q['q0.5']:.3f}")
+    ss = s.get("scale_setters") or {}
+    if ss.get("ratio_to_paper"):
+        click.echo(f"  the paper's factor for {s['dataset']} is {ss['paper_scale_factor']:.4f}: "
+                   f"this build's is {100 * (ss['ratio_to_paper'] - 1):+.1f} % from it")
+    setters = ss.get("largest") or []
+    if setters:
+        click.echo("  set by: " + ", ".join(f"{r['id']} ({r['inside_radius_m'] * 1e3:.1f} mm)"
+                                            for r in setters[:3])
+                   + ("   WARNING: the largest is an outlier ("
+                      + s["scale_setters"]["outlier_rule"] + "); look at that sample"
+                      if s["scale_setters"]["outlier"] else ""))
+    for name, label in (("wrist_discrepancy_m", "dataset wrist vs MANO wrist"),
+                        ("mano_fit_error_m", "MANO fit residual")):
+        a = (s.get("annotations") or {}).get(name) or {}
+        if a:
+            click.echo(f"  {label}: median {a['median'] * 1e3:.3f} mm, 99% "
+                       f"{a['q0.99'] * 1e3:.3f} mm, max {a['max'] * 1e3:.3f} mm")
+    warned = (s.get("annotations") or {}).get("warnings") or {}
+    if warned:
+        click.echo("  first-run warnings: " + ", ".join(f"{k} {v} samples"
+                                                       for k, v in warned.items()))
+    il = s.get("id_list")
+    if il:
+        flagged = ", ".join(f"{k} {v}" for k, v in il["listed_but_filters_would_reject"].items())
+        rejected = ", ".join(f"{k} {v}" for k, v in il["listed_and_rejected"].items())
+        click.echo(f"  id list {il['list']} ({il['form']}, {il['listed']} ids): "
+                   f"{il['listed_and_kept']} kept as sdfprep's filters would; built though a "
+                   f"filter would reject: {flagged or 'none'}; rejected: {rejected or 'none'}; "
+                   f"not in the split: {il['not_in_split']}")
     b = s["bytes"]
     click.echo(f"  bytes: {b['shards'] / 1e6:.1f} MB in {b['shards_count']} shards, "
                f"{b['per_kept_sample'] / 1e6:.3f} MB per kept sample")
@@ -405,15 +503,21 @@ def _print_stats(s: dict) -> None:
 @click.option("--overwrite", is_flag=True,
               help="Write into a non-empty --to (files of the same names are replaced, others "
                    "stay); without it a non-empty --to is refused.")
-def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite) -> None:
+@click.option("--scale-from", type=click.Path(exists=True, file_okay=False), default=None,
+              help="The train split's build: its scale factor goes into "
+                   "TO/sdfprep_scale_factor.json (a test split is normalised with its train "
+                   "split's factor). Default: this build's own.")
+def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from) -> None:
     """Write a build in the layout existing AlignSDF / gSDF training code reads."""
     from sdfprep.export import export
 
-    kw = {"limit": limit, "overwrite": overwrite}
+    kw = {"limit": limit, "overwrite": overwrite, "scale_from": scale_from}
     if fmt == "alignsdf":
         kw["images"] = not no_images
     r = export(out_dir, to_dir, format=fmt, **kw)
     click.echo(f"exported {r['samples']} samples ({r['dataset']} {r['split']}) to {r['to_dir']}")
+    if r.get("scale_factor"):
+        click.echo(f"  scale factor {r['scale_factor']:.6f} (sdfprep_scale_factor.json)")
 
 
 @cli.group()
@@ -432,6 +536,9 @@ def mano_convert(src: str, dst: str, side: str | None) -> None:
 
     out = convert_mano(src, dst, side=side)
     click.echo(f"wrote {out}")
+
+
+cli.add_command(evaluate_cmd)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,8 +21,8 @@ from .errors import (
     MeshError,
     MissingDependencyError,
     ModelFileError,
-    SampleError,
     SdfprepError,
+    error_context,
 )
 from .geometry.contact import (
     ContactResult,
@@ -53,9 +53,9 @@ __version__ = "0.1.0"
 __all__ = [
     "ConfigError", "ContactResult", "DatasetError", "DoubleSidedCache", "DoubleSidedConfig",
     "DoubleSidedResult", "MeshError", "MeshSDF", "MeshTopology", "MissingDependencyError",
-    "ModelFileError", "Normalisation", "SIGN_CONVENTION", "SampleError", "SamplingConfig",
+    "ModelFileError", "Normalisation", "SIGN_CONVENTION", "SamplingConfig",
     "SdfSamples", "SdfprepError", "SignedDistanceResult", "choose_sign_method",
-    "contact_measures", "double_sided_test", "joint_normalisation", "mesh_hash",
+    "contact_measures", "double_sided_test", "error_context", "joint_normalisation", "mesh_hash",
     "mesh_mesh_distance", "mesh_topology", "pin_threads", "sample_sdf", "signed_distance",
     "vertex_vertex_distance", "__version__",
 ]

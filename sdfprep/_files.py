@@ -7,7 +7,7 @@ or several hosts never share it), fsyncs it, and renames it over ``path`` with
 wins, whole). On any error the temporary file is removed and the error re-raised.
 
 Files written incrementally by another library (the HDF5 shards staged by
-:class:`sdfprep.shards.ShardWriter`) are staged by their writers, not here.
+:class:`sdfprep.store.shard.ShardWriter`) are staged by their writers, not here.
 
 Output directories: :func:`is_empty_dir` (what a first build or an export may write into) and
 :func:`lock_directory`, an advisory, non-blocking ``fcntl.flock`` on a lock file that only the

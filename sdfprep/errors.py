@@ -7,6 +7,9 @@ so a manifest entry built from ``str(error)`` is enough to find the problem.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 
 class SdfprepError(Exception):
     """Base class of every error sdfprep raises on purpose."""
@@ -39,10 +42,20 @@ class DatasetError(SdfprepError):
     """A dataset file is missing or does not have the layout the reader expects."""
 
 
-class SampleError(SdfprepError):
-    """Processing one sample failed; ``sample_id`` says which one."""
+@contextmanager
+def error_context(context: str) -> Iterator[None]:
+    """Name what was being read in any :class:`SdfprepError` raised inside.
 
-    def __init__(self, sample_id: str, reason: str):
-        super().__init__(f"sample {sample_id}: {reason}")
-        self.sample_id = sample_id
-        self.reason = reason
+    The error keeps its class and traceback; its message gains the prefix ``"<context>: "``
+    (once: an error that already starts with it is left alone). Readers wrap one sample's
+    loading in ``error_context("ObMan sample 00000012 (train)")``, so the functions below
+    them (file access, parsing) only name their file, and a failure recorded in the manifest
+    still says which sample it was.
+    """
+    try:
+        yield
+    except SdfprepError as exc:
+        message = str(exc)
+        if not message.startswith(context):
+            exc.args = (f"{context}: {message}",)
+        raise

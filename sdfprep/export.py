@@ -38,7 +38,7 @@ import numpy as np
 from ._files import is_empty_dir
 from ._optional import require
 from .errors import ConfigError, DatasetError
-from .train.reader import ShardReader, resolve_source
+from .store import ShardReader, resolve_source
 
 log = logging.getLogger(__name__)
 
@@ -372,12 +372,30 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
 
 
 def export(out_dir, to_dir, format: str = "alignsdf", *, overwrite: bool = False,
-           **kwargs) -> dict:
+           scale_from=None, **kwargs) -> dict:
     """Export a build: ``format`` = ``"alignsdf"`` (:func:`export_alignsdf`) or
     ``"gsdf-lmdb"`` (:func:`export_gsdf_lmdb`, needs ``lmdb``). A non-empty ``to_dir`` is
-    refused (ConfigError) unless ``overwrite``."""
+    refused (ConfigError) unless ``overwrite``.
+
+    Also writes ``TO/sdfprep_scale_factor.json``: the dataset scale factor to train or
+    evaluate this export with (the value for the reference's ``SdfScaleFactor``): this
+    build's own, or with ``scale_from`` the one of that build (a test split takes its train
+    split's).
+    """
+    from .store import scale_factor_of
+
+    if format not in FORMATS:
+        raise ConfigError(f"export format must be one of {FORMATS}, got {format!r}")
+    source = scale_from if scale_from is not None else out_dir
+    factor = scale_factor_of(source) if Path(source).is_dir() else None
     if format == "alignsdf":
-        return export_alignsdf(out_dir, to_dir, overwrite=overwrite, **kwargs)
-    if format == "gsdf-lmdb":
-        return export_gsdf_lmdb(out_dir, to_dir, overwrite=overwrite, **kwargs)
-    raise ConfigError(f"export format must be one of {FORMATS}, got {format!r}")
+        result = export_alignsdf(out_dir, to_dir, overwrite=overwrite, **kwargs)
+    else:
+        result = export_gsdf_lmdb(out_dir, to_dir, overwrite=overwrite, **kwargs)
+    if factor is not None:
+        _atomic_write(Path(to_dir) / "sdfprep_scale_factor.json", json.dumps(
+            {"scale_factor": factor, "from_build": str(source),
+             "note": "the dataset scale factor (the reference's SdfScaleFactor) of the build "
+                     "named in from_build"}, indent=1).encode())
+        result["scale_factor"] = factor
+    return result

@@ -41,7 +41,7 @@ def load_mesh_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if path.lower().endswith(".obj"):
         from .datasets.shapenet import parse_obj
 
-        return parse_obj(path, what=path)
+        return parse_obj(path)
     try:
         loaded = trimesh.load(path, process=False, force="mesh", skip_materials=True)
     except Exception as exc:  # trimesh raises many types for corrupt files

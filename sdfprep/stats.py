@@ -7,74 +7,31 @@ so stats stay fast on a full dataset; the subset size is reported.
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
 import numpy as np
 
 from .errors import DatasetError
-from .shards import BLOCKS, file_sha256, open_shard, read_sample_points, validate_block_rows
+from .filters import reason_key
+from .store.layout import BuildLayout
+from .store.records import Manifest, ScaleSummary, load_manifest
+from .store.shard import (
+    BLOCKS,
+    file_sha256,
+    open_shard,
+    read_rows,
+    read_sample_points,
+    validate_block_rows,
+)
+from .tolerances import PAPER_SCALE_FACTORS
 
 log = logging.getLogger(__name__)
 
+__all__ = ["SDF_BINS", "check_output", "compute_stats", "load_manifest", "plot_stats"]
+
 #: Histogram bin edges for SDF values, metres.
 SDF_BINS = np.linspace(-0.05, 0.15, 81)
-
-
-#: Per-sample manifest columns every reader relies on (all the same length).
-MANIFEST_COLUMNS = ("id", "status", "reason", "shard", "row")
-
-
-def load_manifest(out_dir) -> dict:
-    """A build's ``manifest.json``, schema-checked.
-
-    Raises
-    ------
-    DatasetError
-        Missing or unreadable file, or one that is not a manifest: not an object, no
-        ``samples`` columns of equal length, no ``shards`` list of ``{index, file}`` with a
-        plain relative file name, a status other than kept/rejected/failed, or a kept
-        sample without an integer shard and row >= 0. The message names the file.
-    """
-    path = Path(out_dir) / "manifest.json"
-    if not path.exists():
-        raise DatasetError(f"{out_dir}: no manifest.json (not an sdfprep build, or unfinished)")
-    try:
-        m = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: unreadable manifest ({exc})") from exc
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read the manifest ({exc})") from exc
-
-    def bad(why):
-        return DatasetError(f"{path}: not a valid sdfprep manifest ({why})")
-
-    if not isinstance(m, dict):
-        raise bad(f"a JSON {type(m).__name__}, not an object")
-    cols = m.get("samples")
-    if not isinstance(cols, dict) or any(not isinstance(cols.get(c), list)
-                                         for c in MANIFEST_COLUMNS):
-        raise bad(f"'samples' must hold the columns {', '.join(MANIFEST_COLUMNS)}")
-    lengths = {len(v) for k, v in cols.items() if isinstance(v, list)}
-    if len(lengths) != 1:
-        raise bad("the 'samples' columns differ in length")
-    shards = m.get("shards")
-    if not isinstance(shards, list) or any(
-            not isinstance(s, dict) or not isinstance(s.get("index"), int)
-            or not isinstance(s.get("file"), str) for s in shards):
-        raise bad("'shards' must be a list of {index, file}")
-    for s in shards:
-        f = Path(s["file"])
-        if f.is_absolute() or ".." in f.parts:
-            raise bad(f"shard file {s['file']!r} is not inside the build")
-    for sid, st, sh, row in zip(*(cols[c] for c in ("id", "status", "shard", "row")),
-                                strict=True):
-        if st not in ("kept", "rejected", "failed"):
-            raise bad(f"sample {sid!r} has status {st!r}")
-        if st == "kept" and not (isinstance(sh, int) and isinstance(row, int) and row >= 0):
-            raise bad(f"kept sample {sid!r} has shard {sh!r}, row {row!r}")
-    return m
 
 
 def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
@@ -91,7 +48,7 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
         DatasetError lists what the check found.
     """
     out = Path(out_dir)
-    m = load_manifest(out)
+    m = Manifest.load(out)
     if check:
         verified = check_output(out, m)
         try:
@@ -105,8 +62,9 @@ def compute_stats(out_dir, max_samples: int = 200, check: bool = False) -> dict:
     return _compute_stats(out, m, max_samples)
 
 
-def _compute_stats(out: Path, m: dict, max_samples: int) -> dict:
-    cols = m["samples"]
+def _compute_stats(out: Path, m: Manifest, max_samples: int) -> dict:
+    layout = BuildLayout(out)
+    cols = m.samples
     status = np.asarray(cols["status"])
     kept = status == "kept"
     reasons: dict[str, int] = {}
@@ -114,10 +72,10 @@ def _compute_stats(out: Path, m: dict, max_samples: int) -> dict:
     for st, r in zip(cols["status"], cols["reason"], strict=True):
         if st == "kept":
             continue
-        key = f"{st}: {r.split(':', 1)[0]}" if st == "rejected" else "failed"
+        key = f"{st}: {reason_key(r)}" if st == "rejected" else "failed"
         reasons[key] = reasons.get(key, 0) + 1
         examples.setdefault(key, r)
-    shard_bytes = sum(s["bytes"] for s in m["shards"])
+    shard_bytes = sum(s.bytes for s in m.shards)
     n_kept = int(kept.sum())
     secs = np.array([s for s in cols["seconds"] if s is not None], float)
 
@@ -125,22 +83,21 @@ def _compute_stats(out: Path, m: dict, max_samples: int) -> dict:
     hist = {"sdf_hand": np.zeros(len(SDF_BINS) - 1, np.int64),
             "sdf_obj": np.zeros(len(SDF_BINS) - 1, np.int64)}
     sign_methods: dict[str, int] = {}
-    kept_rows = [(s, r) for s, r, st in zip(cols["shard"], cols["row"], cols["status"], strict=True)
-                 if st == "kept"]
+    kept_rows = [(s, r) for _, s, r in m.kept()]
     pick = set(np.linspace(0, len(kept_rows) - 1, min(max_samples, len(kept_rows))).astype(int)
                ) if kept_rows else set()
     picked = [kept_rows[i] for i in sorted(pick)]
     by_shard: dict[int, list[int]] = {}
     for s, r in picked:
         by_shard.setdefault(s, []).append(r)
-    shard_files = {s["index"]: out / s["file"] for s in m["shards"]}
-    for s in m["shards"]:
-        with open_shard(out / s["file"]) as f:
-            ranges = validate_block_rows(f["block_rows"][:], len(f["points"]),
-                                         str(out / s["file"]))
+    shard_files = {k: layout.resolve(f) for k, f in m.shard_files().items()}
+    for path in shard_files.values():
+        with open_shard(path) as f:
+            ranges = validate_block_rows(read_rows(f["block_rows"], None, None, path),
+                                         len(f["points"]), str(path))
             if len(ranges):
                 block_totals += (ranges[:, :, 1] - ranges[:, :, 0]).sum(axis=0)
-            for a, b in f["samples/sign_method"][:]:
+            for a, b in read_rows(f["samples/sign_method"], None, None, path):
                 key = f"hand {a.decode()}, object {b.decode()}"
                 sign_methods[key] = sign_methods.get(key, 0) + 1
     for s, rows in by_shard.items():
@@ -152,12 +109,11 @@ def _compute_stats(out: Path, m: dict, max_samples: int) -> dict:
                 hist["sdf_obj"] += np.histogram(np.clip(p[:, 4], SDF_BINS[0], SDF_BINS[-1]),
                                                 SDF_BINS)[0]
     scale = {}
-    sf = out / "scale_factors.json"
-    if sf.exists():
-        scale = json.loads(sf.read_text())
+    if layout.scale_factors.exists():
+        scale = ScaleSummary.load(layout.scale_factors).to_dict()
     result = {
-        "out_dir": str(out), "dataset": m["dataset"], "split": m["split"],
-        "sdfprep_version": m["sdfprep_version"], "config_hash": m["config_hash"],
+        "out_dir": str(out), "dataset": m.dataset, "split": m.split,
+        "sdfprep_version": m.sdfprep_version, "config_hash": m.config_hash,
         "counts": {"total": len(status), "kept": n_kept,
                    "rejected": int((status == "rejected").sum()),
                    "failed": int((status == "failed").sum())},
@@ -170,15 +126,88 @@ def _compute_stats(out: Path, m: dict, max_samples: int) -> dict:
                           "sdf_obj": hist["sdf_obj"].tolist(),
                           "from_samples": len(picked)},
         "scale": scale,
-        "bytes": {"shards": int(shard_bytes), "shards_count": len(m["shards"]),
+        "bytes": {"shards": int(shard_bytes), "shards_count": len(m.shards),
                   "per_kept_sample": float(shard_bytes / n_kept) if n_kept else 0.0},
         "seconds_per_sample": ({"mean": float(secs.mean()), "median": float(np.median(secs)),
                                 "max": float(secs.max())} if len(secs) else {}),
     }
     result["twins"] = _twin_summary(cols, kept)
-    if "filter_chain" in m:
-        result["filter_chain"] = m["filter_chain"]
+    result["scale_setters"] = _scale_setters(cols, kept)
+    paper = PAPER_SCALE_FACTORS.get(m.dataset)
+    if paper is not None and m.scale_factor:
+        result["scale_setters"]["paper_scale_factor"] = paper
+        result["scale_setters"]["ratio_to_paper"] = float(m.scale_factor / paper)
+    result["annotations"] = _annotation_summary(cols, kept)
+    if m.id_list is not None:
+        result["id_list"] = _list_agreement(m)
+    if m.filter_chain:
+        result["filter_chain"] = m.filter_chain
     return result
+
+
+#: A build's largest inside radius more than this many times its second largest is flagged:
+#: one sample alone sets the scale factor (a misplaced wrist, a giant object).
+SCALE_OUTLIER_RATIO = 1.25
+
+
+def _scale_setters(cols: dict, kept: np.ndarray, top: int = 5) -> dict:
+    """The kept samples that set the scale factor (largest inside radius first), and whether
+    the largest is an outlier (> :data:`SCALE_OUTLIER_RATIO` x the second largest)."""
+    radii = [(r, sid) for sid, r, k in zip(cols["id"], cols.get("inside_radius") or
+                                           [None] * len(kept), kept, strict=True)
+             if k and r]
+    radii.sort(reverse=True)
+    rows = [{"id": sid, "inside_radius_m": float(r), "scale": float(1.0 / r)}
+            for r, sid in radii[:top]]
+    outlier = len(radii) >= 2 and radii[0][0] > SCALE_OUTLIER_RATIO * radii[1][0]
+    return {"largest": rows, "outlier": bool(outlier),
+            "outlier_rule": f"largest inside radius > {SCALE_OUTLIER_RATIO} x the second"}
+
+
+def _quantiles(values) -> dict:
+    v = np.asarray([x for x in values if x is not None], float)
+    if not len(v):
+        return {}
+    return {"n": int(len(v)), "median": float(np.median(v)), "q0.99": float(np.quantile(v, 0.99)),
+            "max": float(v.max())}
+
+
+def _annotation_summary(cols: dict, kept: np.ndarray) -> dict:
+    """First-run insurance over the kept samples (metres): the distance between each
+    dataset's wrist joint and the wrist of its own MANO hand, and the MANO fit residual."""
+    n = len(kept)
+    wd = [w for w, k in zip(cols.get("wrist_discrepancy") or [None] * n, kept, strict=True)
+          if k]
+    fe = [f for f, k in zip(cols.get("mano_fit_error") or [None] * n, kept, strict=True) if k]
+    warned: dict[str, int] = {}
+    for w in cols.get("warnings") or [None] * n:
+        for note in w or ():
+            warned[reason_key(note)] = warned.get(reason_key(note), 0) + 1
+    return {"wrist_discrepancy_m": _quantiles(wd), "mano_fit_error_m": _quantiles(fe),
+            "warnings": warned}
+
+
+def _list_agreement(m: Manifest) -> dict:
+    """How a build of a published id list agrees with sdfprep's filters."""
+    c = m.samples
+    flags = c.get("flag") or [""] * len(c["id"])
+    agreed, flagged, rejected, failed = 0, {}, {}, 0
+    for st, reason, flag in zip(c["status"], c["reason"], flags, strict=True):
+        if st == "kept" and not flag:
+            agreed += 1
+        elif st == "kept":
+            key = reason_key(flag)
+            flagged[key] = flagged.get(key, 0) + 1
+        elif st == "rejected":
+            key = reason_key(reason)
+            rejected[key] = rejected.get(key, 0) + 1
+        else:
+            failed += 1
+    info = m.id_list
+    return {"list": info.get("path"), "form": info.get("form"), "listed": info.get("count"),
+            "not_in_split": len(info.get("missing") or []),
+            "listed_and_kept": agreed, "listed_but_filters_would_reject": flagged,
+            "listed_and_rejected": rejected, "failed": failed}
 
 
 def _twin_summary(cols: dict, kept: np.ndarray) -> dict:
@@ -204,7 +233,7 @@ def _twin_summary(cols: dict, kept: np.ndarray) -> dict:
     }
 
 
-def check_output(out_dir, manifest: dict | None = None) -> dict:
+def check_output(out_dir, manifest: Manifest | None = None) -> dict:
     """Verify an output directory: every shard opens, its hash matches the manifest, counts add
     up, every input sample appears exactly once, and nothing is left half-written.
 
@@ -214,9 +243,10 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
         {"ok": bool, "problems": [str, ...], "shards_checked": int}
     """
     out = Path(out_dir)
-    m = manifest or load_manifest(out)
+    layout = BuildLayout(out)
+    m = manifest or Manifest.load(out)
     problems = []
-    cols = m["samples"]
+    cols = m.samples
     ids = cols["id"]
     if len(set(ids)) != len(ids):
         problems.append(f"{len(ids) - len(set(ids))} sample ids appear more than once")
@@ -229,13 +259,13 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
             kept_per_shard.setdefault(shard, []).append(row)
         elif not reason:
             problems.append(f"sample {sid}: {st} without a reason")
-    for s in m["shards"]:
-        path = out / s["file"]
+    for s in m.shards:
+        path = layout.resolve(s.file)
         if not path.exists():
-            problems.append(f"{s['file']}: missing")
+            problems.append(f"{s.file}: missing")
             continue
-        if file_sha256(path) != s["sha256"]:
-            problems.append(f"{s['file']}: sha256 does not match the manifest")
+        if file_sha256(path) != s.sha256:
+            problems.append(f"{s.file}: sha256 does not match the manifest")
             continue
         try:
             with open_shard(path) as f:
@@ -243,26 +273,42 @@ def check_output(out_dir, manifest: dict | None = None) -> dict:
                 stored = [x.decode() for x in f["samples/sample_id"][:]]
                 ranges = f["block_rows"][:]
                 if ranges.shape[0] != n:
-                    problems.append(f"{s['file']}: block rows inconsistent")
+                    problems.append(f"{s.file}: block rows inconsistent")
                 else:
-                    validate_block_rows(ranges, f["points"].shape[0], s["file"])
+                    validate_block_rows(ranges, f["points"].shape[0], s.file)
+                _read_every_chunk(f, s.file)
         except (DatasetError, OSError, KeyError) as exc:
-            problems.append(f"{s['file']}: {exc}")
+            problems.append(f"{s.file}: {exc}")
             continue
-        rows = sorted(kept_per_shard.get(s["index"], []))
+        rows = sorted(kept_per_shard.get(s.index, []))
         if rows != list(range(n)):
-            problems.append(f"{s['file']}: holds {n} samples, manifest lists rows {rows[:5]}...")
-        manifest_ids = [i for i, st, sh in zip(ids, cols["status"], cols["shard"], strict=False)
-                        if st == "kept" and sh == s["index"]]
+            problems.append(f"{s.file}: holds {n} samples, manifest lists rows {rows[:5]}...")
+        manifest_ids = [i for i, sh, _ in m.kept() if sh == s.index]
         if sorted(manifest_ids) != sorted(stored):
-            problems.append(f"{s['file']}: sample ids differ from the manifest")
-    for tmp in (out / "shards").glob("*.tmp*"):
+            problems.append(f"{s.file}: sample ids differ from the manifest")
+    for tmp in layout.shards_dir.glob("*.tmp*"):
         problems.append(f"{tmp.relative_to(out)}: leftover temporary file")
-    c = m["counts"]
+    c = m.counts
     n_rej = sum(c["rejected"].values()) if isinstance(c["rejected"], dict) else c["rejected"]
     if c["kept"] + n_rej + c["failed"] != c["total"] or c["total"] != len(ids):
         problems.append("manifest counts do not add up")
-    return {"ok": not problems, "problems": problems, "shards_checked": len(m["shards"])}
+    return {"ok": not problems, "problems": problems, "shards_checked": len(m.shards)}
+
+
+def _read_every_chunk(f, where: str, rows: int = 1 << 16) -> None:
+    """Read every dataset of an open shard, ``rows`` at a time, so that HDF5 verifies each
+    chunk's Fletcher-32 checksum (and decompresses it); DatasetError on the first failure."""
+    import h5py
+
+    datasets = []
+    f.visititems(lambda name, obj: datasets.append(obj) if isinstance(obj, h5py.Dataset)
+                 else None)
+    for ds in datasets:
+        n = ds.shape[0] if ds.shape else 0
+        if not ds.shape:
+            read_rows(ds, None, None, where)
+        for start in range(0, n, rows):
+            read_rows(ds, start, min(start + rows, n), where)
 
 
 def plot_stats(stats: dict, path) -> None:

@@ -77,3 +77,32 @@ DOUBLE_SIDED_MAX_BAD_TRI = 0.05
 # ---------------------------------------------------------------- contact
 #: A DexYCB frame is "in contact" when hand and object are at most this far apart (metres).
 CONTACT_THRESHOLD_M = 0.005
+
+#: Plausibility of a hand annotation (metres): the dataset's wrist joint against the wrist of
+#: the MANO hand the same annotation describes. ObMan: ``coords_3d[0]`` against the MANO fit
+#: of ``verts_3d`` (a fit with zero betas: the real data agree to ~1 mm); DexYCB: ``joint_3d[0]``
+#: against the MANO forward pass of ``pose_m`` with the subject's betas (both come from one fit
+#: in the toolkit's data). Beyond these a sample's joints and mesh describe different hands
+#: (a zeroed or corrupt file) and would move the dataset's scale factor.
+WRIST_DISCREPANCY_MAX_M = {"obman": 5e-3, "dexycb": 1e-3}
+
+# ---------------------------------------------------------------- evaluation metrics (AlignSDF)
+#: Points sampled on each mesh (area-weighted) for the chamfer distances Hse, Hve, Ose.
+METRIC_SURFACE_POINTS = 30_000
+#: Voxel edge of the intersection volume Iv (metres): the paper's 0.5 cm.
+METRIC_VOXEL_SIZE_M = 0.005
+#: Iterations at most of the alignment fits (ICP) of Hse and Hve (the reference's 100).
+ICP_MAX_ITERATIONS = 100
+#: An ICP step that lowers the chamfer distance by less than
+#: max(ICP_ABS_TOL_M2, ICP_REL_TOL * chamfer) ends the fit (m^2; (0.1 um)^2 absolute).
+ICP_ABS_TOL_M2 = 1e-14
+ICP_REL_TOL = 1e-9
+#: A ground-truth hand mesh farther than this from the build's stored wrist (metres, nearest
+#: vertex) is in another frame than the build (e.g. ObMan's raw frame, y and z flipped): an error.
+GT_WRIST_MAX_DISTANCE_M = 0.05
+
+#: The dataset scale factors AlignSDF hard-codes (``SdfScaleFactor``), from its released
+#: configurations; a full split built by sdfprep is compared with them (warning above
+#: ``PAPER_SCALE_FACTOR_WARN``, relative).
+PAPER_SCALE_FACTORS = {"obman": 7.018621123357809, "dexycb": 6.205380387894951}
+PAPER_SCALE_FACTOR_WARN = 0.05

@@ -9,4 +9,5 @@ pytest_plugins = [
     "tests.dexycb_fixtures",
     "tests.mano_fixtures",
     "tests.obman_fixtures",
+    "tests.build_fixtures",
 ]

@@ -14,8 +14,8 @@ from sdfprep.errors import ConfigError, DatasetError
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.pipeline.config import BuildConfig
 from sdfprep.pipeline.run import run_build
-from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
+from sdfprep.store import open_shard, read_sample_points
 
 from .pipeline_fixtures import ToyReader, kill_after_first_shard
 
@@ -98,7 +98,7 @@ def test_stored_sdf_against_exact_reference_in_wrist_frame(built):
 def test_positive_block_values_never_store_as_zero(dtype, quantum):
     """A point in a positive block is outside by its exact SDF; a value below half a quantum
     must not read back as 0 (on or inside the surface)."""
-    from sdfprep.shards import decode_points, encode_points, keep_positive_sign
+    from sdfprep.store import decode_points, encode_points, keep_positive_sign
 
     rng = np.random.default_rng(0)
     pts = rng.normal(0, 0.05, (40, 5))
@@ -229,8 +229,8 @@ def test_sample_the_writer_refuses_fails_alone(tmp_path, monkeypatch):
     def poisoned(sample, *args, **kwargs):
         out = real(sample, *args, **kwargs)
         if sample.sample_id == "00000003" and out.status == "kept":
-            out.arrays["points"] = out.arrays["points"].copy()
-            out.arrays["points"][5, 3] = np.nan
+            out.stored.points = out.stored.points.copy()
+            out.stored.points[5, 3] = np.nan
         return out
 
     monkeypatch.setattr(runner, "process_sample", poisoned)

@@ -20,8 +20,8 @@ from sdfprep.datasets.obman import ObManReader
 from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.pipeline.config import BuildConfig
 from sdfprep.pipeline.run import run_build
-from sdfprep.shards import open_shard, read_sample_points
 from sdfprep.stats import check_output, compute_stats
+from sdfprep.store import open_shard, read_sample_points
 from sdfprep.synthetic.obman import reference_mesh, write_synthetic_obman
 
 from .dexycb_fixtures import small_reader
@@ -211,8 +211,7 @@ def dexycb_builds(dexycb_small, tmp_path_factory):
             reader = EveryFifthReader(small_reader(dexycb_small, subset="train").config)
             cfg = BuildConfig(shard_size=12, double_sided=FAST, contact_threshold=0.005,
                               contact_rule=rule)
-            report = run_build(reader, cfg, out, workers=2,
-                               reader_options={"sides": ["right"], "strict": False})
+            report = run_build(reader, cfg, out, workers=2)
             builds[rule] = dexycb_small, reader, reader.sample_ids(), report, out
         return builds[rule]
 
@@ -238,23 +237,64 @@ def test_dexycb_filter_counts_match_dry_run(dexycb_builds, rule):
     dry = count_filters(reader, contact_rule=rule, threshold=0.005, sample_ids=ids)
     st = status_of(out)
     measured = contact_records(out)
-    key = {"side": "side", "invalid": "invalid_frame", "no_contact": "no_contact"}
     for s in dry.samples:
         status, reason, _, _ = st[s.sample_id]
         if s.status == "kept":
             assert status == "kept", (s, reason)
         else:
-            assert status == "rejected" and reason.startswith(key[s.status]), (s, reason)
+            # the dry run's status is the build's filter key
+            assert status == "rejected" and reason.startswith(s.status + ":"), (s, reason)
         if s.status in ("kept", "no_contact"):  # the build's own measurement, bit for bit
             assert measured[s.sample_id][:2] == [s.mesh_distance, s.vertex_distance], s
         else:
             assert measured[s.sample_id] is None, s
     chain = dict(manifest(out)["filter_chain"])
-    assert {s.status for s in dry.samples} == {"kept", "side", "invalid", "no_contact"}
+    assert {s.status for s in dry.samples} == {"kept", "side", "invalid_frame", "no_contact"}
     assert chain["input samples"] == dry.raw
     assert chain["hand side"] == dry.after_side
     assert chain["valid frame"] == dry.after_valid
     assert chain["contact"] == dry.after_contact == report.kept > 0
+
+
+@pytest.mark.parametrize("rule", CONTACT_RULES)
+def test_dexycb_build_matches_generator_placement(dexycb_builds, rule):
+    """The build against how the generator made each frame (its recorded hand side, frame
+    kind and placement gaps), not against the dry run, which is sdfprep code too."""
+    tree, reader, ids, report, out = dexycb_builds(rule)
+    st = status_of(out)
+    measured = contact_records(out)
+    keys, expected_kinds = [], set()
+    for sid in ids:
+        r = reader.ref(sid)
+        key = (r.subject, r.sequence, r.serial, r.frame)
+        keys.append(key)
+        side, e = tree.seq_info[(r.subject, r.sequence)].side, tree.entry(*key)
+        gap = e.mesh_distance if rule == "mesh" else e.vertex_distance
+        status, reason, _, _ = st[sid]
+        if side not in reader.config.sides:
+            want = "side"
+        elif e.kind == "invalid":
+            want = "invalid_frame"
+        elif gap > 0.005:
+            want = "no_contact"
+        else:
+            want = "kept"
+        expected_kinds.add(want)
+        if want == "kept":
+            assert status == "kept", (sid, e, reason)
+        else:
+            assert status == "rejected" and reason.startswith(want), (sid, e, reason)
+        if want in ("kept", "no_contact"):  # the measured distances are the placed gaps
+            mesh_d, vertex_d = measured[sid][:2]
+            assert mesh_d == pytest.approx(e.mesh_distance, abs=1e-6), (sid, e)
+            assert vertex_d == pytest.approx(e.vertex_distance, abs=1e-6), (sid, e)
+    assert expected_kinds == {"kept", "side", "invalid_frame", "no_contact"}
+    truth = tree.expected_counts(keys, sides=reader.config.sides, contact_rule=rule)
+    chain = dict(manifest(out)["filter_chain"])
+    assert (chain["input samples"], chain["hand side"], chain["valid frame"],
+            chain["contact"]) == (truth["raw"], truth["after_side"], truth["after_valid"],
+                                  truth["after_contact"])
+    assert report.kept == truth["after_contact"] > 0
 
 
 def test_dexycb_stored_sdfs_exact(dexycb_build):

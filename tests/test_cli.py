@@ -113,3 +113,50 @@ def test_inspect_mesh_reads_obj_like_a_build(tmp_path, capsys):
     assert report["vertices"] == len(v) and report["faces"] == len(f)
     assert report["twins"]["opposite_sets"] == m.twin_faces > 0
     assert report["single_sided"]["closed"] and report["sign_method"] == "ray_winding"
+
+
+def test_build_of_a_published_id_list(tmp_path, capsys):
+    """--ids: exactly the listed samples are built, a listed sample a filter would reject is
+    built anyway and flagged, listed ids the split lacks are reported, stats shows agreement."""
+    from sdfprep.synthetic.obman import _MODELS, write_synthetic_obman
+
+    rejected_model = next(n for n, m in _MODELS.items() if m.expected_rejected)
+    kept_model = next(n for n, m in _MODELS.items() if not m.expected_rejected)
+    syn = write_synthetic_obman(tmp_path / "data", n_samples=4, with_images=False,
+                                models=(kept_model, rejected_model))
+    bad = next(s for s in syn.ids if syn.samples[s].model == rejected_model)
+    good = next(s for s in syn.ids if syn.samples[s].model == kept_model)
+    ids = tmp_path / "train.json"  # AlignSDF's experiments/splits form
+    ids.write_text(json.dumps({"obman": {}, "train": [bad, good, "99999999"]}))
+    out = tmp_path / "out"
+    args = ["-q", "build-obman", "--obman-root", str(syn.obman_root), "--shapenet-root",
+            str(syn.shapenet_root), "--mano-root", str(syn.mano_root), "--out", str(out),
+            "--no-images", "--double-sided-views", "10", "--double-sided-resolution", "64",
+            "--ids", str(ids)]
+    assert main(args) == 0, capsys.readouterr()
+    m = json.loads((out / "manifest.json").read_text())
+    cols = m["samples"]
+    assert sorted(cols["id"]) == sorted([bad, good])  # the list, not the split
+    assert cols["status"] == ["kept", "kept"]
+    flag = dict(zip(cols["id"], cols["flag"], strict=True))
+    assert flag[bad].startswith("double_sided_object:") and flag[good] == ""
+    assert m["id_list"]["form"] == "alignsdf_train" and m["id_list"]["missing"] == ["99999999"]
+    capsys.readouterr()
+    assert main(["stats", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "1 kept as sdfprep's filters would" in text
+    assert "double_sided_object 1" in text and "not in the split: 1" in text
+    # the same list in another form and order is the same build (the digest is of the set)
+    other = tmp_path / "ids.txt"
+    other.write_text(f"# gSDF-style text\n{good}\n{bad}\n99999999\n")
+    assert main([*args[:-1], str(other)]) == 0
+    assert "shards built 0, reused 1" in capsys.readouterr().out
+
+
+def test_contact_rule_defaults_to_the_released_lists_rule():
+    from click.testing import CliRunner
+    from sdfprep.cli.main import cli
+
+    text = CliRunner().invoke(cli, ["build-dexycb", "--help"]).output
+    assert "[vertex|mesh]" in text and "[default: vertex]" in text.split("--contact-rule")[1][
+        :600]

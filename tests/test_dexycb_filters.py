@@ -99,8 +99,8 @@ def test_hand_inside_object_is_contact_in_dry_run_and_build(boxed):
         assert build_in_contact(out) is expected, (rule, out.reason)
         assert out.status == ("kept" if expected else "rejected"), out.reason
         # the build measured exactly what the dry run measured
-        assert out.meta["contact"][:3] == [d.mesh_distance, d.vertex_distance, 1.0]
-        assert out.meta["contact"][3] > 0.05  # deepest hand vertex, from the signed distance
+        assert out.measures["contact"][:3] == [d.mesh_distance, d.vertex_distance, 1.0]
+        assert out.measures["contact"][3] > 0.05  # deepest hand vertex, from the signed distance
         assert counts.kept_ids_under("mesh") == [sid]
         assert counts.kept_ids_under("vertex") == []
 
@@ -127,7 +127,7 @@ def test_dry_run_decides_like_the_build_on_every_sample(boxed):
                 dry = evaluate_sample(reader, sid, rule, threshold)
                 out = process_sample(sample, build_config(rule, threshold), cache)
                 assert (dry.status == "kept") is build_in_contact(out), (sid, rule, threshold)
-                assert out.meta["contact"][:2] == [dry.mesh_distance, dry.vertex_distance]
+                assert out.measures["contact"][:2] == [dry.mesh_distance, dry.vertex_distance]
     assert {"inside", "apart"} <= seen
 
 

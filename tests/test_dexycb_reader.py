@@ -1,7 +1,7 @@
 """DexYCB reader, dry-run filters and id lists on synthetic trees.
 
 References are computed here from the files themselves (numpy npz, PyYAML, a plain OBJ
-``v`` reader, sdfprep's MANO forward pass called directly), not through the reader.
+``v`` reader, smplx's MANO layer for the hand), not through the reader.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from sdfprep.datasets.dexycb import (
     export_id_list,
 )
 from sdfprep.errors import ConfigError, DatasetError
-from sdfprep.mano import load_mano, mano_forward
+from sdfprep.mano import load_mano
 from sdfprep.synthetic.dexycb import write_synthetic_dexycb
 
 from .dexycb_fixtures import small_reader
@@ -98,26 +98,60 @@ def test_load_fields_shapes_dtypes(reader, dexycb_small):
     assert no_img.image is None and np.array_equal(no_img.camera_intrinsics, s.camera_intrinsics)
 
 
+#: manopth's 21-joint order from MANO's 16 native joints (written out from the MANO
+#: kinematic tree, not taken from sdfprep): wrist; thumb, index, middle, ring, little, each
+#: MCP, PIP, DIP then the tip vertex.
+NATIVE_OF_21 = {0: 0, 1: 13, 2: 14, 3: 15, 5: 1, 6: 2, 7: 3, 9: 4, 10: 5, 11: 6, 13: 10, 14: 11,
+                15: 12, 17: 7, 18: 8, 19: 9}
+TIP_VERTICES = {"right": (745, 317, 444, 556, 673), "left": (745, 317, 445, 556, 673)}
+
+
+def _smplx_forward(clean_mano_dir, side, pose_m, betas):
+    """The hand by smplx's MANO layer (mean added, as DexYCB needs): an implementation
+    independent of the one the generator used for ``pose_m``. smplx turns its PCA path off
+    for 45 components, so the 45 coefficients are mapped to axis-angle here, with the
+    components read from the pickle by plain ``pickle``."""
+    smplx = pytest.importorskip("smplx")
+    torch = pytest.importorskip("torch")
+    with open(clean_mano_dir / f"MANO_{side.upper()}.pkl", "rb") as fh:
+        components = np.asarray(pickle.load(fh, encoding="latin1")["hands_components"])
+    layer = smplx.MANO(model_path=str(clean_mano_dir), is_rhand=side == "right", use_pca=False,
+                       flat_hand_mean=False, num_betas=10, dtype=torch.float64, batch_size=1)
+    t = {k: torch.from_numpy(np.asarray(v, np.float64)[None]) for k, v in
+         dict(global_orient=pose_m[:3], hand_pose=pose_m[3:48] @ components,
+              transl=pose_m[48:51], betas=betas).items()}
+    with torch.no_grad():
+        out = layer(**t, return_full_pose=True)
+    verts, native = out.vertices.numpy()[0], out.joints.numpy()[0][:16]
+    joints = np.zeros((21, 3))
+    for j21, jn in NATIVE_OF_21.items():
+        joints[j21] = native[jn]
+    joints[[4, 8, 12, 16, 20]] = verts[list(TIP_VERTICES[side])]
+    return verts, joints, out.full_pose.numpy()[0]
+
+
 @pytest.mark.parametrize("side", ["right", "left"])
-def test_hand_equals_independent_forward_pass(reader, dexycb_small, side):
+def test_hand_equals_independent_forward_pass(reader, dexycb_small, clean_mano_dir, side):
     sid = _find(reader, dexycb_small, "contact", side)
     ref = reader.ref(sid)
     s = reader.load(sid, with_image=False)
     lab = _labels(dexycb_small, ref)
-    model = load_mano(dexycb_small.mano_root, side)
-    pose_m = lab["pose_m"].astype(np.float64)
-    out = mano_forward(model, pose_m[0, :48], _betas(dexycb_small, ref), trans=pose_m[0, 48:51],
-                       pose_format="pca", flat_hand_mean=False)
+    # the chumpy-free copy smplx reads is the same synthetic model as the tree's
+    for name in ("v_template", "shapedirs", "posedirs", "hands_components", "hands_mean"):
+        np.testing.assert_array_equal(getattr(load_mano(clean_mano_dir, side), name),
+                                      getattr(load_mano(dexycb_small.mano_root, side), name))
+    pose_m = lab["pose_m"][0].astype(np.float64)
+    betas = _betas(dexycb_small, ref)
+    verts, joints, full_pose = _smplx_forward(clean_mano_dir, side, pose_m, betas)
     assert s.hand_side == side
-    np.testing.assert_allclose(s.hand_vertices, out.vertices, atol=1e-12)
-    np.testing.assert_allclose(s.hand_joints, out.joints, atol=1e-12)
-    np.testing.assert_allclose(s.mano_pose, out.full_pose, atol=1e-12)
+    np.testing.assert_allclose(s.hand_vertices, verts, atol=1e-6)  # float64 on both sides
+    np.testing.assert_allclose(s.hand_joints, joints, atol=1e-6)
+    np.testing.assert_allclose(s.mano_pose, full_pose, atol=1e-9)
     np.testing.assert_allclose(s.hand_joints, lab["joint_3d"][0], atol=1e-6)  # labels agree
     np.testing.assert_array_equal(s.extra["joint_3d"], lab["joint_3d"][0])
-    other = load_mano(dexycb_small.mano_root, "left" if side == "right" else "right")
-    wrong = mano_forward(other, pose_m[0, :48], _betas(dexycb_small, ref), trans=pose_m[0, 48:51],
-                         pose_format="pca", flat_hand_mean=False)
-    assert np.abs(wrong.vertices - s.hand_vertices).max() > 0.01  # the side matters
+    other = "left" if side == "right" else "right"
+    wrong, _, _ = _smplx_forward(clean_mano_dir, other, pose_m, betas)
+    assert np.abs(wrong - s.hand_vertices).max() > 0.01  # the side matters
 
 
 def test_object_equals_pose_y_applied_to_model(reader, dexycb_small):
@@ -213,7 +247,7 @@ def test_filter_counts_match_ground_truth(dexycb_small, rule, sides):
     assert exp["raw"] > exp["after_side"] or sides == ("right", "left")
     assert exp["after_side"] > exp["after_valid"] > exp["after_contact"] > 0
     status_of_kind = {"contact": "kept", "mesh_only": "kept" if rule == "mesh" else "no_contact",
-                      "far": "no_contact", "invalid": "invalid"}
+                      "far": "no_contact", "invalid": "invalid_frame"}
     for key, st in zip(keys, fc.samples, strict=True):
         info = dexycb_small.seq_info[key[:2]]
         kind = dexycb_small.kind(*key)

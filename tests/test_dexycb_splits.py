@@ -152,3 +152,54 @@ def test_meta_loader_accepts_python_tuple_tags(tmp_path):
     p.write_text("a: !!python/object/apply:os.system ['true']\n")
     with pytest.raises(DatasetError, match="not valid YAML"):
         ds.load_yaml(p)
+
+
+# ----------------------------------------------------------------------------- mutation kills
+# The index's arithmetic on a hand-made index (no tree; issue 17), and the counting rules with
+# frame counts that depend on both the subject and the sequence.
+def _hand_index():
+    """Two sequences: A (3 frames, cameras c0 c1), B (2 frames, camera c0): blocks start at
+    0, 3, 6; 8 samples."""
+    a = ds.SequenceMeta("subjA", "seqA", 3, (1, 2), 1, "right", "calA")
+    b = ds.SequenceMeta("subjB", "seqB", 2, (5,), 0, "left", "calB")
+    blocks = [ds._Block(0, a, "c0"), ds._Block(3, a, "c1"), ds._Block(6, b, "c0")]
+    return ds.SplitIndex("s0", "train", blocks, 8)
+
+
+def test_split_index_arithmetic():
+    idx = _hand_index()
+    assert len(idx) == 8
+    want = [("subjA", "c0", 0), ("subjA", "c0", 1), ("subjA", "c0", 2), ("subjA", "c1", 0),
+            ("subjA", "c1", 1), ("subjA", "c1", 2), ("subjB", "c0", 0), ("subjB", "c0", 1)]
+    for i, (subject, serial, frame) in enumerate(want):
+        r = idx.ref(i)
+        assert (r.index, r.subject, r.serial, r.frame) == (i, subject, serial, frame)
+        assert r.num_frames == (3 if subject == "subjA" else 2)
+        assert idx.index_of(r.subject, r.sequence, r.serial, r.frame) == i
+    assert [r.index for r in idx.refs()] == list(range(8))
+    assert idx.refs()[7].mano_side == "left" and idx.ref(7).grasp_ycb_id == 5
+    for bad in (-1, 8):
+        with pytest.raises(IndexError):
+            idx.ref(bad)
+    assert idx.index_of("subjA", "seqA", "c1", 3) is None  # past the sequence's frames
+    assert idx.index_of("subjA", "seqA", "c1", -1) is None
+    assert idx.index_of("subjA", "seqA", "c9", 0) is None
+    assert idx.index_of("subjB", "seqB", "c0", 1) == 7  # the lookup table, built once
+    assert [m.sequence for m in idx.sequences()] == ["seqA", "seqB"]
+    assert idx.sample_indices() == list(range(8))
+    assert idx.sample_indices(2) == [0, 2, 3, 5, 6]
+    assert idx.sample_indices(3) == [0, 3, 6]
+    for bad in (0, -2, 1.0, True):
+        with pytest.raises(ConfigError):
+            idx.sample_indices(bad)
+
+
+def test_counting_rules_use_subject_and_sequence():
+    frames = lambda n, q: 1 + (n * 7 + q) % 3  # noqa: E731
+    for setup, subset in (("s0", "val"), ("s1", "test"), ("s2", "val"), ("s3", "val")):
+        d = ds.split_definition(setup, subset)
+        keys = list(ds.iter_split_keys(d, frames))
+        want = [(n, q, c, f) for n in d.subject_ind for q in d.sequence_ind
+                for c in d.serial_ind for f in range(frames(n, q))]
+        assert keys == want
+        assert ds.split_size(d, frames) == len(want)

@@ -24,8 +24,8 @@ from sdfprep.geometry.double_sided import DoubleSidedConfig
 from sdfprep.pipeline import shard_task as runner
 from sdfprep.pipeline.config import BuildConfig
 from sdfprep.pipeline.run import run_build
-from sdfprep.shards import ShardWriter, open_shard
 from sdfprep.stats import check_output
+from sdfprep.store import ShardWriter, open_shard
 from sdfprep.synthetic.obman import write_synthetic_obman
 
 from .pipeline_fixtures import ToyReader
@@ -115,22 +115,24 @@ def test_worker_killed_once_is_retried(reference, tmp_path):
     assert content_hashes(tmp_path / "out") == ref
 
 
-def test_worker_always_killed_shard_recorded_failed(reference, tmp_path):
+def test_worker_always_killed_only_the_culprit_fails(reference, tmp_path):
+    """A sample that kills its process every time (issue 12, finding 1): the shard is retried
+    sample by sample, so only the culprit is failed, naming the signal and its files."""
     ref_out, ref = reference
     ids = ToyReader(n=N).sample_ids()
     reader = killing_reader(kill_id=ids[2])  # shard 1 = ids[2:4]
     out = tmp_path / "out"
     report = run_build(reader, CFG, out, workers=2, retries=1)
     status = assert_accounted(out, ids)
-    for sid in ids[2:4]:
-        st, why = status[sid]
-        assert st == "failed" and "worker process died" in why and "2 attempt(s)" in why, why
-    # only the culprit's shard is lost: the others, in flight when the pool broke, are built
-    assert report.failed == 2 and report.shards_built == 3
+    st, why = status[ids[2]]
+    assert st == "failed" and "killed by SIGKILL (9)" in why, why
+    assert status[ids[3]][0] != "failed", status[ids[3]]  # the innocent neighbour is built
+    assert report.failed == 1 and report.shards_built == 4
+    # the other shards, in flight when the pool broke, are built as in the reference
     assert {k: v for k, v in content_hashes(out).items() if k != "shard-00001.h5"} == \
         {k: v for k, v in ref.items() if k != "shard-00001.h5"}
-    # rerun with a reader that no longer kills: only shard 1 is built
-    report = run_build(ToyReader(n=N), CFG, out, workers=2)
+    # rerun with a reader that no longer kills, after fixing the input: all as the reference
+    report = run_build(ToyReader(n=N), CFG, out, workers=2, retry_failed=True)
     assert report.shards_reused == 3 and report.shards_built == 1 and report.failed == 0
     assert_accounted(out, ids)
     assert content_hashes(out) == ref

@@ -43,3 +43,61 @@ def test_hand_entirely_inside_object():
     # deepest hand vertex (0, +-0.01, +-0.01) is 4 cm from the object's nearest face
     assert r.penetration_depth == pytest.approx(0.04, abs=1e-9)
     assert r.object_penetration_depth == 0.0
+
+
+# ----------------------------------------------------------------------------- mutation kills
+# The rule, the threshold boundary and containment in both directions (issue 17; answers
+# worked out from the box and sphere geometry by hand).
+def test_contact_rule_and_threshold_boundary():
+    from sdfprep.errors import ConfigError
+    from sdfprep.geometry.contact import ContactDistances, contact_distance, in_contact
+
+    assert contact_distance("mesh", 0.002, 0.007) == 0.002
+    assert contact_distance("vertex", 0.002, 0.007) == 0.007
+    assert type(contact_distance("vertex", np.float32(0.5), 1)) is float
+    with pytest.raises(ConfigError):
+        contact_distance("Mesh", 0.0, 0.0)
+    assert in_contact("mesh", 0.005, 1.0, 0.005)  # at most the threshold
+    assert not in_contact("mesh", 0.0050001, 0.0, 0.005)
+    assert in_contact("vertex", 1.0, 0.004, 0.005) and not in_contact("vertex", 0.0, 0.006, 0.005)
+    assert not in_contact("mesh", float("nan"), 0.0, 0.005)  # never measured
+    for flags, inter in [((False, False, False), False), ((True, False, False), True),
+                         ((False, True, False), True), ((False, False, True), True)]:
+        d = ContactDistances(0.003, 0.008, *flags)
+        assert d.intersecting is inter
+        assert d.distance("vertex") == 0.008 and d.distance("mesh") == 0.003
+        assert d.in_contact("mesh", 0.004) and not d.in_contact("vertex", 0.004)
+
+
+def test_contains_point_box_and_solid():
+    from sdfprep.geometry.contact import contains_point
+
+    v, f = fx.sphere(3, radius=0.05)
+    assert contains_point(v, f, [0.0, 0.0, 0.0])
+    assert contains_point(v, f[:, ::-1], [0.01, -0.02, 0.0])  # either orientation
+    assert not contains_point(v, f, [0.049, 0.049, 0.0])  # in the box, outside the ball
+    assert not contains_point(v, f, [0.0, 0.0, 0.0501])  # past the box on one axis only
+    assert not contains_point(v, f, [-0.06, 0.0, 0.0])
+    bv, bf = fx.box((0.1, 0.1, 0.1))
+    assert contains_point(bv, bf, [0.0499, -0.0499, 0.0499])  # just inside a corner
+
+
+def test_object_inside_hand_is_contact_with_its_depth():
+    hand = fx.box((0.1, 0.1, 0.1))
+    obj = fx.box((0.02, 0.02, 0.02), centre=(0.01, 0.0, 0.0))
+    r = contact_measures(*hand, *obj)
+    assert r.object_in_hand and not r.hand_in_object and not r.surfaces_intersect
+    assert r.intersecting and r.mesh_distance == 0.0
+    # deepest object vertex (0, +-0.01, +-0.01) is 4 cm from the hand's nearest face
+    assert r.object_penetration_depth == pytest.approx(0.04, abs=1e-9)
+    assert r.penetration_depth == 0.0
+    assert r.vertex_distance == pytest.approx(np.linalg.norm([0.03, 0.04, 0.04]), abs=1e-9)
+    d = r.as_dict()
+    assert d["intersecting"] is True and d["object_penetration_depth"] == r.object_penetration_depth
+    crossing = contact_measures(*fx.box((0.1, 0.1, 0.1)),
+                                *fx.box((0.04, 0.04, 0.04), centre=(0.06, 0.0, 0.0)))
+    assert crossing.surfaces_intersect and not crossing.object_in_hand
+    # surfaces cross: the small box's near corners are 1 cm inside the big one; no corner
+    # of the big box is inside the small one
+    assert crossing.object_penetration_depth == pytest.approx(0.01, abs=1e-9)
+    assert crossing.penetration_depth == 0.0

@@ -131,3 +131,78 @@ def test_bad_config():
         SamplingConfig(surface_points=0, uniform_points=0)
     with pytest.raises(ConfigError):
         SamplingConfig(noise_sigmas=(0.0,))
+
+
+# ----------------------------------------------------------------------------- mutation kills
+# What the statistics above do not pin down (issue 17): where on the surface the points are,
+# the configuration's checks, exact-winding bookkeeping.
+def test_sample_surface_is_area_weighted_and_uniform_on_each_triangle():
+    from scipy import stats
+
+    from sdfprep.geometry.sampling import sample_surface
+
+    # four triangles of areas 0.5, 1, 2 and 4.5 (total 8: the CDF must be normalised)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0],
+                  [0, 0, 1], [2, 0, 1], [0, 1, 1],
+                  [0, 0, 2], [2, 0, 2], [0, 2, 2],
+                  [0, 0, 3], [3, 0, 3], [0, 3, 3]], np.float64)
+    f = np.arange(12).reshape(4, 3)
+    areas = np.array([0.5, 1.0, 2.0, 4.5])
+    n = 40_000
+    pts, tri = sample_surface(v, f, n, np.random.default_rng(5))
+    assert pts.shape == (n, 3) and tri.min() >= 0 and tri.max() <= 3
+    counts = np.bincount(tri, minlength=4)
+    assert stats.chisquare(counts, n * areas / areas.sum()).pvalue > 1e-4
+    # barycentric coordinates (right triangles at (0, 0, k) with legs along x and y: x / Lx,
+    # y / Ly) are in the triangle and uniform: each vertex's coordinate ~ Beta(1, 2)
+    np.testing.assert_allclose(pts[:, 2], tri, atol=1e-12)  # on the triangle's plane z = k
+    bx = pts[:, 0] / np.array([1.0, 2.0, 2.0, 3.0])[tri]
+    by = pts[:, 1] / np.array([1.0, 1.0, 2.0, 3.0])[tri]
+    bary = np.stack([1.0 - bx - by, bx, by], axis=1)
+    assert bary.min() >= -1e-12 and bary.max() <= 1 + 1e-12
+    for k in range(3):
+        assert stats.kstest(bary[:, k], stats.beta(1, 2).cdf).pvalue > 1e-4, k
+
+
+def test_normalisation_round_trip_float32_and_degenerate_input():
+    hv, hf, ov, of = pair()
+    n = joint_normalisation(hv, ov)
+    x = np.random.default_rng(1).normal(size=(10, 3))
+    np.testing.assert_allclose(n.from_normalised(n.to_normalised(x)), x, atol=1e-15)
+    np.testing.assert_allclose(n.from_normalised(np.zeros(3)), n.centre)
+    n32 = joint_normalisation(hv.astype(np.float32), ov.astype(np.float32))
+    n64 = joint_normalisation(hv.astype(np.float32).astype(np.float64),
+                              ov.astype(np.float32).astype(np.float64))
+    assert n32.radius == n64.radius and np.array_equal(n32.centre, n64.centre)  # float64
+    with pytest.raises(ConfigError):
+        joint_normalisation(np.ones((4, 3)), np.ones((2, 3)))  # radius 0
+
+
+def test_config_checks_and_buffer():
+    assert SamplingConfig(surface_points=0, uniform_points=5).points_per_mesh == 5
+    assert SamplingConfig(surface_points=5, uniform_points=0).points_per_mesh == 10
+    for bad in (dict(surface_points=-1), dict(uniform_points=-1), dict(uniform_half=0.0),
+                dict(normalisation_buffer=0.99)):
+        with pytest.raises(ConfigError):
+            SamplingConfig(**bad)
+    assert SamplingConfig(normalisation_buffer=1.0).normalisation_buffer == 1.0
+    cfg = SamplingConfig(noise_sigmas=[1, 2], surface_points=10, uniform_points=4)
+    assert cfg.noise_sigmas == (1.0, 2.0) and all(type(s) is float for s in cfg.noise_sigmas)
+    hv, hf, ov, of = pair()
+    wide = SamplingConfig(surface_points=20, uniform_points=5, normalisation_buffer=1.5)
+    s = sample_sdf(hv, hf, ov, of, seed=0, config=wide)
+    assert s.normalisation.radius == pytest.approx(joint_normalisation(hv, ov, 1.5).radius)
+    assert s.source_triangle.dtype == np.int32 and s.hand_triangle.dtype == np.int32
+
+
+def test_exact_winding_points_are_counted_for_both_meshes():
+    from sdfprep import MeshSDF
+
+    hv, hf, _, _ = pair()
+    ov, of = fx.open_sphere(3)
+    ov = ov * 0.05 + [0.05, 0.0, 0.0]
+    cfg = SamplingConfig(surface_points=2000, uniform_points=200)
+    s = sample_sdf(hv, hf, ov, of, seed=4, config=cfg)
+    nh = MeshSDF(hv, hf).query(s.points).n_exact
+    no = MeshSDF(ov, of).query(s.points).n_exact
+    assert no > 0 and s.exact_winding_points == nh + no

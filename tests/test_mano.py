@@ -436,7 +436,7 @@ def test_close_wrist_orients_by_boundary_and_rejects_bad_input(right_model, left
     with pytest.raises(MeshError):
         tip_face = np.flatnonzero(np.any(right_model.faces == 745, axis=1))[0]
         close_wrist(np.delete(right_model.faces, tip_face, axis=0))  # a second hole
-    with_vertices = close_wrist(right_model.faces, right_model.v_template)
+    with_vertices = close_wrist(right_model.faces, right_model.v_template, cap="single_fan")
     mesh = trimesh.Trimesh(right_model.v_template, with_vertices, process=False)
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
 
@@ -526,3 +526,171 @@ def test_truncated_npz(tmp_path, mano_dir):
     with pytest.raises(ModelFileError) as e:
         load_mano(npz, "right")
     _assert_names(e, npz)
+
+
+# ----------------------------------------------------------------------------- mutation kills
+# Contracts the smplx comparisons above do not reach (found by mutation testing, issue 17:
+# docs/testing.md, "Mutation testing"); each names the mutant class it kills.
+def test_rodrigues_batch_shapes_and_no_float_warnings():
+    """Any leading shape (mano_forward passes (B, 16, 3)), small angles included; a zero
+    rotation raises no 0/0 warning; float32 input is computed in float64."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    r = np.concatenate([rng.normal(size=(50, 3)), 1e-10 * rng.normal(size=(5, 3)),
+                        np.zeros((1, 3))])
+    flat = rodrigues(r)
+    with np.errstate(all="raise"):  # the safe divisor for theta < 1e-8
+        batched = rodrigues(r.reshape(7, 8, 3))
+    assert batched.shape == (7, 8, 3, 3) and batched.dtype == np.float64
+    np.testing.assert_array_equal(batched.reshape(-1, 3, 3), flat)  # the small-angle stack axis
+    np.testing.assert_allclose(flat, Rotation.from_rotvec(r).as_matrix(), atol=1e-12)
+    r32 = rng.normal(size=(20, 3)).astype(np.float32)
+    np.testing.assert_allclose(rodrigues(r32), rodrigues(r32.astype(np.float64)), rtol=0,
+                               atol=1e-15)
+
+
+def test_pca_pose_lengths_single_pose_and_messages(right_model):
+    rng = np.random.default_rng(12)
+    pose = random_pose(rng, 3, 45)  # all 45 components are allowed
+    full = pca_to_axisang(right_model, pose, flat_hand_mean=True)
+    np.testing.assert_allclose(full[:, 3:], pose[:, 3:] @ right_model.hands_components)
+    single = pca_to_axisang(right_model, pose[1], flat_hand_mean=False)  # no batch axis
+    assert single.shape == (48,)
+    np.testing.assert_allclose(single, pca_to_axisang(right_model, pose, flat_hand_mean=False)[1])
+    # n = 0: only the global rotation, the hand at its mean
+    glob = pca_to_axisang(right_model, pose[0, :3], flat_hand_mean=False)
+    np.testing.assert_allclose(glob, np.concatenate([pose[0, :3], right_model.hands_mean]))
+    with pytest.raises(ValueError, match="got 49"):
+        pca_to_axisang(right_model, np.zeros(49), flat_hand_mean=True)
+    with pytest.raises(ValueError, match="got 47"):
+        mano_forward(right_model, np.zeros(47), pose_format="axisang", flat_hand_mean=True)
+    with pytest.raises(ValueError, match="pose_format"):
+        mano_forward(right_model, np.zeros(48), pose_format="rotmat", flat_hand_mean=True)
+    with pytest.raises(ValueError, match="at most 10 betas, got 11"):
+        mano_forward(right_model, np.zeros(48), np.zeros(11), pose_format="axisang",
+                     flat_hand_mean=True)
+
+
+def test_forward_defaults_and_single_pose_outputs(right_model):
+    rng = np.random.default_rng(13)
+    pose = random_pose(rng, 12, 10)
+    betas = rng.normal(size=(12, 10))  # a batch larger than the number of betas
+    batch = mano_forward(right_model, pose, betas, pose_format="pca", flat_hand_mean=False)
+    default = mano_forward(right_model, pose, betas, flat_hand_mean=False)  # pca is the default
+    np.testing.assert_array_equal(default.vertices, batch.vertices)
+    one = mano_forward(right_model, pose[2], betas[2], flat_hand_mean=False)
+    for got, want in zip(one, batch, strict=True):
+        np.testing.assert_allclose(got, want[2], atol=1e-12)
+
+
+def test_kabsch_reflection_float32_and_rotmat_batches():
+    from scipy.spatial.transform import Rotation
+
+    from sdfprep.mano import kabsch, rotmat_to_axisang
+
+    rng = np.random.default_rng(14)
+    src = rng.normal(size=(30, 3))
+    # the best orthogonal fit of a mirrored cloud is a reflection: kabsch must stay proper
+    R, _ = kabsch(src, src * np.array([-1.0, 1.0, 1.0]))
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    rot = Rotation.random(random_state=3).as_matrix()
+    dst = (src @ rot.T + 0.1).astype(np.float32)
+    R32, t32 = kabsch(src.astype(np.float32), dst)
+    R64, t64 = kabsch(src.astype(np.float32).astype(np.float64), dst.astype(np.float64))
+    np.testing.assert_allclose(R32, R64, rtol=0, atol=1e-13)  # computed in float64
+    np.testing.assert_allclose(t32, t64, rtol=0, atol=1e-13)
+    rv = Rotation.random(8, random_state=5).as_rotvec().reshape(2, 4, 3)
+    back = rotmat_to_axisang(rodrigues(rv))
+    assert back.shape == (2, 4, 3)
+    np.testing.assert_allclose(back, rv, atol=1e-12)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_recover_global_rotation_defaults_axisang_and_residuals(models, side):
+    from scipy.spatial.transform import Rotation
+
+    model = models[side]
+    rng = np.random.default_rng(15)
+    rot = Rotation.random(random_state=6).as_rotvec()
+    hand, betas, trans = 0.8 * rng.normal(size=10), rng.normal(size=10), rng.normal(size=3)
+    posed = mano_forward(model, np.concatenate([rot, hand]), betas, trans,
+                         flat_hand_mean=True)
+    fit = recover_global_rotation(model, posed.vertices, hand, betas)  # ObMan's flat default
+    assert fit.rms < 1e-9 and np.abs(fit.trans - trans).max() < 1e-9
+    # axis-angle articulation (45 values relative to the mean) goes through the same path
+    full = pca_to_axisang(model, np.concatenate([rot, hand]), flat_hand_mean=False)
+    posed_aa = mano_forward(model, full, betas, trans, pose_format="axisang",
+                            flat_hand_mean=True)
+    fit_aa = recover_global_rotation(model, posed_aa.vertices, full[3:] - model.hands_mean,
+                                     betas, pose_format="axisang", flat_hand_mean=False)
+    assert fit_aa.rms < 1e-9
+    # the residuals are per-vertex distances of the fitted hand from the target
+    bad_hand = hand + 0.5
+    bad = recover_global_rotation(model, posed.vertices, bad_hand, betas)
+    refit = mano_forward(model, np.concatenate([bad.global_rot, bad_hand]), betas, bad.trans,
+                         flat_hand_mean=True)
+    d = np.linalg.norm(refit.vertices - posed.vertices, axis=1)
+    assert bad.rms == pytest.approx(np.sqrt(np.mean(d**2)), rel=1e-9)
+    assert bad.max_error == pytest.approx(d.max(), rel=1e-9)
+
+
+def test_boundary_loops_of_small_meshes_and_face_checks():
+    """Loops of hand-made meshes (a quad whose directed-edge keys collide under a wrong
+    vertex count), and the face array checks."""
+    quad = np.array([[0, 1, 2], [0, 2, 3]])
+    (loop,) = find_boundary_loops(quad)
+    assert loop.tolist() == [0, 1, 2, 3] and loop.dtype == np.int64
+    (tri,) = find_boundary_loops(np.array([[4, 6, 5]]))  # one face is a mesh
+    assert tri.tolist() == [4, 6, 5]
+    two = find_boundary_loops(np.array([[5, 6, 7], [0, 2, 1]]))
+    assert [t.tolist() for t in two] == [[0, 2, 1], [5, 6, 7]]
+    for bad in (np.zeros((0, 3), np.int64), np.arange(3), np.zeros((2, 4), np.int64),
+                np.zeros((2, 3)), np.array([[0, 1, -2]])):
+        with pytest.raises(MeshError):
+            find_boundary_loops(bad)
+
+
+def test_single_fan_apex_has_the_best_worst_triangle():
+    """cap="single_fan" with vertices: the apex whose fan's worst triangle is the best shaped
+    (2 area / sum of squared edges, a scale-free quality), checked by brute force over every
+    apex on irregular loops."""
+    rng = np.random.default_rng(16)
+    apexes = []
+    for n in (6, 7, 8, 9, 10, 11, 12, 13):
+        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        rad = rng.uniform(0.5, 1.5, n)
+        ring = np.stack([rad * np.cos(ang), rad * np.sin(ang), 0.1 * rng.normal(size=n)], 1)
+        v = np.vstack([ring, [[0.0, 0.0, 2.0]]])  # vertex n: the cone's tip
+        faces = np.array([(k, (k + 1) % n, n) for k in range(n)])  # boundary runs k -> k+1
+        closed = close_wrist(faces, v, cap="single_fan")
+        cap = closed[len(faces):]
+        assert len(cap) == n - 2 and find_boundary_loops(closed) == []
+
+        def worst(apex, n=n, v=v):
+            qs = []
+            for k in range(1, n - 1):
+                p = v[[apex, (apex + k) % n, (apex + k + 1) % n]]
+                area2 = np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0]))
+                qs.append(area2 / sum(np.sum((p[i] - p[i - 1]) ** 2) for i in range(3)))
+            return min(qs)
+
+        scores = [worst(a) for a in range(n)]
+        (apex,) = set.intersection(*(set(t.tolist()) for t in cap))
+        assert scores[apex] >= max(scores) - 1e-12
+        if scores[apex] > sorted(scores)[-2] + 1e-9:  # no two fans share the worst triangle
+            apexes.append(apex)
+        fan0 = close_wrist(faces, cap="single_fan")[len(faces):]
+        assert set.intersection(*(set(t.tolist()) for t in fan0)) == {0}
+    assert len(set(apexes)) > 3  # not the default apex (the smallest id) every time
+
+
+def test_reference_cap_tie_takes_the_forward_arc():
+    """Apexes opposite on an even loop: both arcs are as long; the first apex fans over the
+    forward arc (rows worked out by hand from the docstring's rule: (apex, q, p) for each
+    boundary half-edge p -> q)."""
+    from sdfprep.mano.topology import _two_fan
+
+    rows = _two_fan(np.arange(8), 0, 4)
+    assert rows.dtype == np.int64
+    assert rows.tolist() == [[0, 2, 1], [0, 3, 2], [0, 4, 3], [4, 0, 7], [4, 7, 6], [4, 6, 5]]

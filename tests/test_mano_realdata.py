@@ -35,3 +35,18 @@ def test_real_model_loads_and_closes(side):
     assert 0.1 < np.linalg.norm(out.joints[12] - out.joints[0]) < 0.25
     labels = hand_part_labels(model)
     assert set(labels[:, 0].tolist()) == set(range(6))
+
+
+def test_real_right_model_gets_the_closed_fmano_cap():
+    """On the real right model the default cap is closed_fmano.npy's rows 1538-1551 (each the
+    same oriented triangle, possibly rotated), and the loop is the documented one."""
+    from sdfprep.mano.constants import REFERENCE_WRIST_LOOP
+
+    from .test_mano_wrist_cap import REFERENCE_CAP, canon
+
+    model = load_mano(Path(MANO_DIR), "right")
+    (loop,) = find_boundary_loops(model.faces)
+    k = loop.tolist().index(REFERENCE_WRIST_LOOP[0])
+    assert tuple(np.roll(loop, -k).tolist()) == REFERENCE_WRIST_LOOP
+    cap = close_wrist(model.faces)[1538:]
+    assert [canon(t) for t in cap] == [canon(t) for t in REFERENCE_CAP]

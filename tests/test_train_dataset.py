@@ -318,6 +318,6 @@ def test_sdf_l1_loss():
 
 
 def test_import_sdfprep_does_not_import_torch():
-    code = ("import sys, sdfprep, sdfprep.train, sdfprep.train.reader, sdfprep.export; "
+    code = ("import sys, sdfprep, sdfprep.train, sdfprep.store, sdfprep.export; "
             "assert 'torch' not in sys.modules, 'torch imported'")
     subprocess.run([sys.executable, "-c", code], check=True)

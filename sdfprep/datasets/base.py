@@ -67,6 +67,16 @@ class HandObjectSample:
     extra : dict
         Dataset-specific scalars and small arrays kept as metadata (JSON-serialisable values
         or numpy arrays).
+    wrist_discrepancy : float
+        Metres: distance between the dataset's own wrist joint and the wrist of the MANO
+        hand the same annotation describes (ObMan: ``coords_3d[0]`` vs the MANO fit of
+        ``verts_3d``; DexYCB: ``joint_3d[0]`` vs the forward pass of ``pose_m``). The
+        pipeline rejects a sample above ``tolerances.WRIST_DISCREPANCY_MAX_M``.
+    warnings : tuple of str
+        First-run insurance: ``"<key>: <what>"`` for each oddity of the sample's files that
+        does not stop it from being built (ObMan: ``object_scale_mismatch``, the affine
+        transform's scale against ``obj_scale``); recorded in the manifest and tallied by
+        ``sdfprep stats``.
     """
 
     sample_id: str
@@ -89,6 +99,8 @@ class HandObjectSample:
     image: bytes | None = None
     image_path: str = ""
     extra: dict = field(default_factory=dict)
+    wrist_discrepancy: float = 0.0
+    warnings: tuple = ()
 
 
 class SampleReader(Protocol):
@@ -104,3 +116,19 @@ class SampleReader(Protocol):
         """Read one sample. Raises :class:`~sdfprep.errors.DatasetError` (naming the sample
         and the file) for missing/corrupt inputs, :class:`~sdfprep.errors.MeshError` for an
         unusable mesh."""
+
+    def prefilter(self, sample_id: str) -> str | None:
+        """The dataset's cheap filters, before any mesh is loaded: None to build the sample,
+        else the rejection reason ``"<filter key>: <why>"`` (DexYCB: hand side, invalid
+        frames). A reader without such filters returns None."""
+
+    def input_files(self, sample_id: str) -> list[str]:
+        """The dataset files a sample is read from (optional; named in the failure of a
+        sample whose process crashed)."""
+
+    def output_options(self) -> dict:
+        """The reader settings that change what is built (JSON-ready, no paths): hashed with
+        the build configuration, so a rerun with other settings refuses to mix outputs."""
+
+    def describe(self) -> dict:
+        """Paths and options, written to ``build.json`` (not hashed)."""

@@ -36,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, DatasetError, SdfprepError
+from .._pickle import short_repr
+from ..errors import ConfigError, DatasetError, error_context
 from .base import HandObjectSample
 from .shapenet import load_shapenet_model, read_bytes, restricted_load
 
@@ -81,6 +82,12 @@ class ObManConfig:
     mano_root : str or os.PathLike
         Folder or file accepted by :func:`sdfprep.mano.load_mano` (right hand).
     split : {"train", "val", "test"}
+    wrist_cap : {"reference", "single_fan"}
+        How the hand's wrist is closed (:func:`sdfprep.mano.close_wrist`): the reference's two
+        fans from loop vertices 122 and 215 (default), or sdfprep's earlier one-apex fan.
+    hand_labels : str, optional
+        The user's ``face2label_sealed.npy`` (the reference's face labels); default: labels
+        derived from MANO's skinning weights.
 
     Raises
     ------
@@ -93,6 +100,8 @@ class ObManConfig:
     shapenet_root: str
     mano_root: str
     split: str = "train"
+    wrist_cap: str = "reference"
+    hand_labels: str | None = None
 
     def __post_init__(self):
         for name in ("obman_root", "shapenet_root", "mano_root"):
@@ -106,6 +115,9 @@ class ObManConfig:
             object.__setattr__(self, name, value)
         if self.split not in SPLITS:
             raise ConfigError(f"ObManConfig.split must be one of {SPLITS}, got {self.split!r}")
+        from .dexycb.config import check_hand_options
+
+        check_hand_options(self, "ObManConfig")
 
     @property
     def split_dir(self) -> str:
@@ -153,6 +165,34 @@ class ObManReader:
     def split(self) -> str:
         return self.config.split
 
+    def prefilter(self, sample_id: str) -> str | None:
+        """ObMan has no filter cheaper than loading the sample."""
+        return None
+
+    def input_files(self, sample_id: str) -> list[str]:
+        """The dataset files a sample is read from (named when building it crashed)."""
+        return [self._meta_path(sample_id)]
+
+    def output_options(self) -> dict:
+        """The settings that change what is built (hashed; paths are not): the wrist cap
+        and, when given, the face-label file's content digest."""
+        from ..mano import labels_digest
+
+        opts = {"wrist_cap": self.config.wrist_cap}
+        if self.config.hand_labels is not None:
+            opts["hand_labels_sha256"] = labels_digest(self.config.hand_labels)
+        return opts
+
+    def describe(self) -> dict:
+        """Paths and options, for ``build.json`` (not hashed): enough to recreate the reader
+        (``sdfprep show`` draws rejected samples from the input tree); paths made absolute."""
+        c = self.config
+        return {"obman_root": os.path.abspath(c.obman_root),
+                "shapenet_root": os.path.abspath(c.shapenet_root),
+                "mano_root": os.path.abspath(c.mano_root), "split": c.split,
+                "wrist_cap": c.wrist_cap,
+                "hand_labels": None if c.hand_labels is None else os.path.abspath(c.hand_labels)}
+
     # ------------------------------------------------------------------ ids
     def sample_ids(self) -> list[str]:
         """Sorted 8-digit stems of ``<split>/meta/*.pkl`` (ids have gaps in ObMan).
@@ -186,14 +226,11 @@ class ObManReader:
     def _hand_resources(self):
         with self._lock:
             if self._hand is None:
-                from ..mano import close_wrist, hand_part_labels, load_mano
+                from ..mano import closed_hand
 
-                model = load_mano(self.config.mano_root, side="right")
-                faces = close_wrist(model.faces)
-                labels = hand_part_labels(model)
-                faces.setflags(write=False)
-                labels.setflags(write=False)
-                self._hand = (model, faces, labels)
+                self._hand = closed_hand(self.config.mano_root, "right",
+                                         wrist_cap=self.config.wrist_cap,
+                                         hand_labels=self.config.hand_labels)
             return self._hand
 
     def object_model(self, class_id: str, model_id: str) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +259,8 @@ class ObManReader:
             if hit is not None:
                 self._objects.move_to_end(key)
                 return hit
-        v, f, path = load_shapenet_model(self.config.shapenet_root, class_id, model_id, what)
+        with error_context(what):
+            v, f, path = load_shapenet_model(self.config.shapenet_root, class_id, model_id)
         v.setflags(write=False)
         f.setflags(write=False)
         entry = (v, f, path)
@@ -239,14 +277,14 @@ class ObManReader:
 
     def read_meta(self, sample_id: str) -> dict:
         """The raw meta dict of a sample (restricted unpickling, no checks of its content)."""
-        what = self._what(sample_id)
-        if not isinstance(sample_id, str) or not _ID_RE.match(sample_id):
-            raise DatasetError(f"{what}: not an ObMan sample id (8 digits expected)")
-        meta = restricted_load(self._meta_path(sample_id), what)
-        if not isinstance(meta, dict):
-            raise DatasetError(f"{what}: {self._meta_path(sample_id)}: meta is a "
-                               f"{type(meta).__name__}, not a dict")
-        return meta
+        with error_context(self._what(sample_id)):
+            if not isinstance(sample_id, str) or not _ID_RE.match(sample_id):
+                raise DatasetError("not an ObMan sample id (8 digits expected)")
+            meta = restricted_load(self._meta_path(sample_id))
+            if not isinstance(meta, dict):
+                raise DatasetError(f"{self._meta_path(sample_id)}: meta is a "
+                                   f"{type(meta).__name__}, not a dict")
+            return meta
 
     def _what(self, sample_id) -> str:
         return f"ObMan sample {sample_id} ({self.split})"
@@ -280,14 +318,19 @@ class ObManReader:
         MeshError
             Unusable object mesh.
         """
-        what = self._what(sample_id)
+        # every error below names the sample once; the functions it calls name their file
+        with error_context(self._what(sample_id)):
+            return self._load(sample_id, with_image)
+
+    def _load(self, sample_id: str, with_image: bool) -> HandObjectSample:
+        what = self._what(sample_id)  # for log messages
         meta_path = self._meta_path(sample_id)
         meta = self.read_meta(sample_id)
-        arrays = self._check_meta(meta, what, meta_path)
+        arrays = self._check_meta(meta, meta_path)
 
         side = meta["side"]
         if side != "right":
-            raise DatasetError(f"{what}: {meta_path}: side is {side!r}, ObMan hands are right")
+            raise DatasetError(f"{meta_path}: side is {side!r}, ObMan hands are right")
 
         # ---- hand
         model, hand_faces, hand_labels = self._hand_resources()
@@ -301,6 +344,12 @@ class ObManReader:
         articulation = pca_to_axisang(model, np.concatenate([np.zeros(3), pca]),
                                       flat_hand_mean=True)[3:]
         mano_pose = np.concatenate([fit.global_rot, articulation]).astype(np.float64)
+        from ..mano import mano_forward
+
+        # plausibility: the dataset's wrist joint against the wrist of the fitted MANO hand
+        mano_wrist = mano_forward(model, mano_pose, None, trans=fit.trans, pose_format="axisang",
+                                  flat_hand_mean=True).joints[0]
+        wrist_discrepancy = float(np.linalg.norm(hand_joints[0] - mano_wrist))
         if fit.rms > FIT_RMS_WARN:
             logger.warning("%s: MANO fit residual %.4f m (max %.4f m) is large: articulation "
                            "or model does not match verts_3d", what, fit.rms, fit.max_error)
@@ -311,12 +360,7 @@ class ObManReader:
         if stored is not None:
             logger.debug("%s: stored obj_path %r ignored (rebuilt under shapenet_root)",
                          what, stored)
-        try:
-            rest_v, obj_faces, obj_file = self._object_model(class_id, model_id, what)
-        except SdfprepError as exc:
-            if what in str(exc):
-                raise
-            raise type(exc)(f"{what}: {exc}") from exc
+        rest_v, obj_faces, obj_file = self._object_model(class_id, model_id, what)
         affine = arrays["affine_transform"]
         transform = CAM_EXTR4 @ affine
         obj_vertices = rest_v @ transform[:3, :3].T + transform[:3, 3]
@@ -324,22 +368,27 @@ class ObManReader:
         det = float(np.linalg.det(affine[:3, :3]))
         affine_scale = float(np.cbrt(det))
         obj_scale = float(meta["obj_scale"])
-        if not np.isclose(affine_scale, obj_scale, rtol=0.05):
-            logger.debug("%s: cbrt(det(affine[:3,:3])) = %.5f differs from obj_scale %.5f",
-                         what, affine_scale, obj_scale)
+        scale_mismatch = not np.isclose(affine_scale, obj_scale, rtol=0.05)
+        if scale_mismatch:
+            # first-run insurance: the object is posed with the affine transform; obj_scale
+            # is only cross-checked (stats tallies these samples)
+            logger.warning("%s: cbrt(det(affine[:3,:3])) = %.5f differs from obj_scale %.5f "
+                           "by more than 5 %%; posing with the affine transform", what,
+                           affine_scale, obj_scale)
 
         # ---- image
         image = None
         image_rel = f"{self.split}/rgb/{sample_id}.jpg"
         if with_image:
             image_file = os.path.join(self.config.obman_root, image_rel)
-            image = read_bytes(image_file, what, kind="image")
+            image = read_bytes(image_file, kind="image")
 
         extra = {
             "class_id": class_id,
             "shapenet_model_id": model_id,
             "obj_scale": obj_scale,
             "affine_scale": affine_scale,
+            "object_scale_mismatch": bool(scale_mismatch),
             "side": side,
             "mano_fit_rms": fit.rms,
             "mano_fit_max_error": fit.max_error,
@@ -349,7 +398,7 @@ class ObManReader:
         }
         for key in _OPTIONAL_FLOATS:
             if key in meta:
-                extra[key] = self._float(meta[key], key, what, meta_path)
+                extra[key] = self._float(meta[key], key, meta_path)
         if "coords_2d" in meta:
             c2 = np.asarray(meta["coords_2d"])
             if c2.shape == (21, 2):
@@ -376,46 +425,49 @@ class ObManReader:
             image=image,
             image_path=image_rel,
             extra=extra,
+            wrist_discrepancy=wrist_discrepancy,
+            warnings=((f"object_scale_mismatch: cbrt(det(affine)) {affine_scale:.5f} vs "
+                       f"obj_scale {obj_scale:.5f}",) if scale_mismatch else ()),
         )
 
     # ------------------------------------------------------------------ checks
     @staticmethod
-    def _float(value, key, what, path) -> float:
+    def _float(value, key, path) -> float:
         try:
             out = float(value)
-        except (TypeError, ValueError):
-            raise DatasetError(f"{what}: {path}: {key} is not a number ({value!r})") from None
+        except (TypeError, ValueError, OverflowError):  # OverflowError: float(10**400)
+            raise DatasetError(f"{path}: {key} is not a number ({short_repr(value)})") from None
         if not np.isfinite(out):
-            raise DatasetError(f"{what}: {path}: {key} is {out}")
+            raise DatasetError(f"{path}: {key} is {out}")
         return out
 
-    def _check_meta(self, meta: dict, what: str, path: str) -> dict:
+    def _check_meta(self, meta: dict, path: str) -> dict:
         missing = [k for k in (*_REQUIRED_ARRAYS, *_REQUIRED_STR, "obj_scale") if k not in meta]
         if missing:
-            raise DatasetError(f"{what}: {path}: missing meta keys {missing}")
+            raise DatasetError(f"{path}: missing meta keys {missing}")
         for key in _REQUIRED_STR:
             if not isinstance(meta[key], str):
-                raise DatasetError(f"{what}: {path}: {key} must be a str, got "
+                raise DatasetError(f"{path}: {key} must be a str, got "
                                    f"{type(meta[key]).__name__}")
         out = {}
         for key, shape in _REQUIRED_ARRAYS.items():
             try:
                 a = np.asarray(meta[key], dtype=np.float64)
-            except (TypeError, ValueError):
-                raise DatasetError(f"{what}: {path}: {key} is not numeric") from None
+            except (TypeError, ValueError, OverflowError):  # OverflowError: [10**400]
+                raise DatasetError(f"{path}: {key} is not numeric") from None
             if a.shape != shape:
-                raise DatasetError(f"{what}: {path}: {key} has shape {a.shape}, expected {shape}")
+                raise DatasetError(f"{path}: {key} has shape {a.shape}, expected {shape}")
             if not np.isfinite(a).all():
                 bad = int((~np.isfinite(a)).sum())
-                raise DatasetError(f"{what}: {path}: {key} has {bad} NaN/inf values")
+                raise DatasetError(f"{path}: {key} has {bad} NaN/inf values")
             out[key] = a
         affine = out["affine_transform"]
         if not np.allclose(affine[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
-            raise DatasetError(f"{what}: {path}: affine_transform's last row is {affine[3]}, "
+            raise DatasetError(f"{path}: affine_transform's last row is {affine[3]}, "
                                "not [0, 0, 0, 1]")
         if np.linalg.det(affine[:3, :3]) <= 0:
-            raise DatasetError(f"{what}: {path}: affine_transform is singular or mirrors")
-        self._float(meta["obj_scale"], "obj_scale", what, path)
+            raise DatasetError(f"{path}: affine_transform is singular or mirrors")
+        self._float(meta["obj_scale"], "obj_scale", path)
         return out
 
 

@@ -59,47 +59,42 @@ def model_dir(shapenet_root: str, class_id: str, model_id: str) -> str:
 
 
 # ------------------------------------------------------------------ file access
-def read_bytes(path: str, what: str, kind: str = "file") -> bytes:
-    """The bytes of ``path``; a missing or unreadable file is a DatasetError naming ``what``
-    (the sample) and the file."""
+def read_bytes(path: str, kind: str = "file") -> bytes:
+    """The bytes of ``path``; a missing or unreadable file is a DatasetError naming the file
+    (callers add which sample with :func:`~sdfprep.errors.error_context`)."""
     try:
         with open(path, "rb") as fh:
             return fh.read()
     except FileNotFoundError:
-        raise DatasetError(f"{what}: {kind} not found: {path}") from None
+        raise DatasetError(f"{kind} not found: {path}") from None
+    except MemoryError:
+        raise DatasetError(f"{kind} {path} is too large to read into memory") from None
     except OSError as exc:
-        raise DatasetError(f"{what}: cannot read {kind} {path} ({exc})") from exc
+        raise DatasetError(f"cannot read {kind} {path} ({exc})") from exc
 
 
 # ------------------------------------------------------------------ restricted unpickling
-def restricted_load(path: str, what: str = "pickle"):
+def restricted_load(path: str):
     """Unpickle ``path`` allowing only numpy arrays/scalars and builtin containers.
-
-    Parameters
-    ----------
-    path : str
-    what : str
-        Prefix of error messages (e.g. "ObMan sample 00000012 (train): meta").
 
     Raises
     ------
     DatasetError
         Missing file, truncated/corrupt pickle or a disallowed global; the message names
-        ``what`` and the file.
+        the file.
     """
-    data = read_bytes(path, what)
+    data = read_bytes(path)
     try:
         return RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except pickle.UnpicklingError as exc:
-        raise DatasetError(f"{what}: refused or corrupt pickle {path} ({exc})") from exc
+        raise DatasetError(f"refused or corrupt pickle {path} ({exc})") from exc
     except Exception as exc:  # pickle raises many types on corrupt input (EOF, struct, ...)
         raise DatasetError(
-            f"{what}: truncated or corrupt pickle {path} ({type(exc).__name__}: {exc})"
-        ) from exc
+            f"truncated or corrupt pickle {path} ({type(exc).__name__}: {exc})") from exc
 
 
 # ------------------------------------------------------------------ OBJ
-def parse_obj(path: str, what: str = "object") -> tuple[np.ndarray, np.ndarray]:
+def parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
     """Parse a Wavefront OBJ into one triangle mesh (all ``o``/``g`` groups concatenated).
 
     * ``v x y z [w | r g b]``: the first three numbers are kept, in file order (vertex ``i``
@@ -123,8 +118,18 @@ def parse_obj(path: str, what: str = "object") -> tuple[np.ndarray, np.ndarray]:
         Missing/unreadable file or a line that does not parse (message names the line).
     MeshError
         No triangles, an index of 0 or out of range, NaN/inf vertices, degenerate mesh.
+
+    A file that does not fit in memory is a DatasetError too (the parser holds ~100 bytes of
+    Python objects per number; an OBJ declares no size that could be checked first).
     """
-    raw = read_bytes(path, what)
+    try:
+        return _parse_obj(path)
+    except MemoryError:
+        raise DatasetError(f"OBJ {path} is too large to parse in memory") from None
+
+
+def _parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
+    raw = read_bytes(path)
     text = raw.decode("utf-8", errors="replace")
     verts: list[list[float]] = []
     faces: list[tuple[int, int, int]] = []
@@ -171,24 +176,24 @@ def parse_obj(path: str, what: str = "object") -> tuple[np.ndarray, np.ndarray]:
                 n_groups += 1
         except ValueError as exc:
             raise DatasetError(
-                f"{what}: corrupt OBJ {path}, line {lineno} {line[:60]!r} ({exc})"
+                f"corrupt OBJ {path}, line {lineno} {line[:60]!r} ({exc})"
             ) from None
     if bad_index is not None:
         lineno, tok, nv = bad_index
         raise MeshError(
-            f"{what}: {path}: face index {tok!r} on line {lineno} is out of range "
+            f"{path}: face index {tok!r} on line {lineno} is out of range "
             f"({nv} vertices defined before it)"
         )
     if n_short:
-        logger.debug("%s: %s: skipped %d faces with fewer than 3 vertices", what, path, n_short)
+        logger.debug("%s: skipped %d faces with fewer than 3 vertices", path, n_short)
     v = np.array(verts, dtype=np.float64).reshape(-1, 3)
     f = np.array(faces, dtype=np.int64).reshape(-1, 3)
-    logger.debug("%s: parsed %s: %d vertices, %d triangles, %d o/g lines",
-                 what, path, len(v), len(f), n_groups)
-    return as_mesh_arrays(v, f, f"{what}: {path}")
+    logger.debug("parsed %s: %d vertices, %d triangles, %d o/g lines",
+                 path, len(v), len(f), n_groups)
+    return as_mesh_arrays(v, f, str(path))
 
 
-def read_model_cache(path: str, what: str = "object") -> tuple[np.ndarray, np.ndarray]:
+def read_model_cache(path: str) -> tuple[np.ndarray, np.ndarray]:
     """Read ObMan's ``model_normalized.pkl`` cache (restricted unpickling).
 
     Returns
@@ -203,20 +208,20 @@ def read_model_cache(path: str, what: str = "object") -> tuple[np.ndarray, np.nd
     MeshError
         Wrong shapes, non-integer faces, out-of-range indices, NaN vertices.
     """
-    d = restricted_load(path, what)
+    d = restricted_load(path)
     if not isinstance(d, dict) or "vertices" not in d or "faces" not in d:
-        raise DatasetError(f"{what}: {path}: expected a dict with 'vertices' and 'faces'")
+        raise DatasetError(f"{path}: expected a dict with 'vertices' and 'faces'")
     try:
         v = np.asarray(d["vertices"])
         f = np.asarray(d["faces"])
     except Exception as exc:  # e.g. ragged lists
-        raise DatasetError(f"{what}: {path}: 'vertices'/'faces' are not arrays ({exc})") from exc
+        raise DatasetError(f"{path}: 'vertices'/'faces' are not arrays ({exc})") from exc
     if v.dtype.kind not in "fiu":
-        raise MeshError(f"{what}: {path}: vertices have dtype {v.dtype}")
-    return as_mesh_arrays(v, f, f"{what}: {path}")
+        raise MeshError(f"{path}: vertices have dtype {v.dtype}")
+    return as_mesh_arrays(v, f, str(path))
 
 
-def load_shapenet_model(shapenet_root: str, class_id: str, model_id: str, what: str = "object",
+def load_shapenet_model(shapenet_root: str, class_id: str, model_id: str,
                         prefer_cache: bool = True) -> tuple[np.ndarray, np.ndarray, str]:
     """Load one ShapeNet model: the pkl cache when present (and preferred), else the OBJ.
 
@@ -237,12 +242,12 @@ def load_shapenet_model(shapenet_root: str, class_id: str, model_id: str, what: 
     pkl = os.path.join(folder, "model_normalized.pkl")
     obj = os.path.join(folder, "model_normalized.obj")
     if prefer_cache and os.path.isfile(pkl):
-        v, f = read_model_cache(pkl, what)
+        v, f = read_model_cache(pkl)
         return v, f, pkl
     if not os.path.isfile(obj):
-        raise DatasetError(f"{what}: ShapeNet model {class_id}/{model_id} not found: {obj} "
+        raise DatasetError(f"ShapeNet model {class_id}/{model_id} not found: {obj} "
                            f"(nor {pkl})")
-    v, f = parse_obj(obj, what)
+    v, f = parse_obj(obj)
     return v, f, obj
 
 

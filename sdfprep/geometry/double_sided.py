@@ -289,8 +289,43 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
     """(observations, wrong observations, bad triangles) of one mesh.
 
     ``traversal="robust"`` casts every ray with Embree's robust traversal (the tests compare
-    it with the default "adaptive" scheme described below).
+    it with the default "adaptive" scheme described in :func:`_observe_triangles`).
     """
+    total, wrong, bad = _observe_triangles(v, f, config, traversal)
+    return total, wrong, int(bad.sum())
+
+
+def double_sided_triangles(vertices, faces, config: DoubleSidedConfig | None = None,
+                           name: str = "mesh") -> tuple[DoubleSidedResult, np.ndarray]:
+    """The double-sided test with its per-triangle outcome (no cache).
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like of float
+        Any frame and unit.
+    faces : (F, 3) array_like of int
+    config : DoubleSidedConfig, optional
+    name : str
+        For error messages.
+
+    Returns
+    -------
+    result : DoubleSidedResult
+        The same verdict and counts as :func:`double_sided_test`.
+    bad : (F,) bool
+        The triangles seen from both sides (``result.bad_triangles == bad.sum()``), in the
+        caller's face order.
+    """
+    config = config or DoubleSidedConfig()
+    v, f = as_mesh_arrays(vertices, faces, name)
+    obs, wrong, bad = _observe_triangles(v, f, config)
+    return _verdict(obs, wrong, int(bad.sum()), len(f), config, mesh_hash(v, f)), bad
+
+
+def _observe_triangles(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
+                       traversal: str = "adaptive") -> tuple[int, int, np.ndarray]:
+    """(observations, wrong observations, (F,) bool mask of the bad triangles) of one mesh
+    (``traversal`` as in :func:`_observe`)."""
     vn, norm, unit = normalised_mesh(v, f)
 
     # Barycentric margin equal to DOUBLE_SIDED_EDGE_EPS normalised units from each edge.
@@ -370,7 +405,7 @@ def _observe(v: np.ndarray, f: np.ndarray, config: DoubleSidedConfig,
         bad |= seen & ~new & (side != first_side)
         total += int(counts.sum())
         wrong += int(counts[bad].sum())
-    return total, wrong, int(bad.sum())
+    return total, wrong, bad
 
 
 def _pixel_range(lo: float, hi: float, res: int):

@@ -22,6 +22,15 @@ NUM_BETAS = 10
 NUM_PCA_COMPS = 45
 #: Number of vertices on the wrist opening of the open MANO mesh.
 WRIST_LOOP_LEN = 16
+#: The wrist opening of the real right model (0-based vertex ids), in the direction its
+#: boundary half-edges run inside their faces (``loop[k] -> loop[k + 1]`` is an edge of a
+#: face). The left model has the same ids in the opposite direction. Derived from the real
+#: ``MANO_RIGHT.pkl`` faces (see docs/mano.md, section 4); the synthetic stand-in copies it.
+REFERENCE_WRIST_LOOP = (78, 79, 108, 120, 119, 117, 118, 122, 38, 92, 234, 239, 279, 215,
+                        214, 121)
+#: The two fan apexes of the closed-hand topology of AlignSDF / gSDF / homan
+#: (``closed_fmano.npy``): 122 fans over the short loop arc 122 ... 215, 215 over the rest.
+REFERENCE_CAP_APEXES = (122, 215)
 
 #: Parent of every native joint (-1 for the root/wrist).
 PARENTS = np.array([-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14], dtype=np.int64)

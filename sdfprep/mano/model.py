@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from .._files import atomic_write
-from .._pickle import RestrictedUnpickler
+from .._npz import read_npz_member
+from .._pickle import RestrictedUnpickler, short_repr
 from ..errors import ModelFileError
 from .constants import (
     KINTREE_ROOT,
@@ -41,6 +42,18 @@ logger = logging.getLogger(__name__)
 
 #: Format tag stored in the npz written by :func:`convert_mano`.
 NPZ_FORMAT = "sdfprep-mano-1"
+#: Bytes a MANO model file (pkl or npz) may have. The official ``MANO_RIGHT.pkl`` /
+#: ``MANO_LEFT.pkl`` are ~3.8 MB and :func:`convert_mano`'s npz ~3 MB; 16x headroom. The
+#: whole file is read into memory, so a larger one is refused before it is read.
+MANO_MAX_FILE_BYTES = 64 << 20
+#: Elements of MANO's largest array, ``posedirs`` (778 x 3 x 135 = 315,090). No array a MANO
+#: file declares may be larger: a scipy sparse matrix's dense shape is checked against it
+#: before ``toarray()`` allocates it (a 100-byte state can declare (10**6, 10**6), 7 TiB), and
+#: so is every member of an npz before it is read.
+MANO_MAX_ELEMENTS = NUM_VERTS * 3 * 9 * (NUM_JOINTS - 1)
+#: The members :func:`convert_mano` writes (only these are read from an npz).
+_NPZ_KEYS = ("format", "side", "v_template", "faces", "J_regressor", "weights", "parents",
+             "posedirs", "shapedirs", "hands_components", "hands_mean")
 _FILE_NAMES = {"right": "MANO_RIGHT", "left": "MANO_LEFT"}
 
 
@@ -132,6 +145,7 @@ for _fmt in ("csc", "csr"):
 
 class _RestrictedUnpickler(RestrictedUnpickler):
     refused = "is not allowed in a MANO model file"
+    build_types = (_StateStub,)
 
     def resolve_extra(self, module, name):
         if module == "chumpy.ch" and name == "Ch":
@@ -159,7 +173,10 @@ def _value(obj, path: Path, key: str):
                 shape = tuple(int(s) for s in st["preferred_shape"])
             except KeyError as exc:
                 raise ModelFileError(f"{path}: '{key}' is a chumpy Select without "
-                                     f"{exc.args[0]!r}") from None
+                                     f"{short_repr(exc.args[0])}") from None
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise ModelFileError(f"{path}: '{key}': chumpy Select with malformed idxs or "
+                                     f"preferred_shape ({exc})") from None
             try:
                 return a.ravel()[idxs].reshape(shape)
             except (IndexError, ValueError) as exc:
@@ -170,12 +187,20 @@ def _value(obj, path: Path, key: str):
 
             try:
                 shape = tuple(int(s) for s in st.get("_shape", st.get("shape")))
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise ModelFileError(f"{path}: '{key}': sparse matrix without a valid shape "
+                                     f"({exc})") from None
+            if len(shape) != 2 or min(shape) < 0 or shape[0] * shape[1] > MANO_MAX_ELEMENTS:
+                raise ModelFileError(
+                    f"{path}: '{key}': sparse matrix of dense shape {short_repr(shape)}; a "
+                    f"MANO array has at most {MANO_MAX_ELEMENTS} elements (posedirs)")
+            try:
                 fmt = cls._pickled_as.rsplit(".", 1)[1][:3]
                 make = sp.csc_matrix if fmt == "csc" else sp.csr_matrix
                 m = make((np.asarray(st["data"]), np.asarray(st["indices"]),
                           np.asarray(st["indptr"])), shape=shape)
                 return m.toarray()
-            except (KeyError, TypeError, ValueError) as exc:
+            except (KeyError, TypeError, ValueError, OverflowError) as exc:
                 raise ModelFileError(f"{path}: '{key}': unreadable sparse matrix "
                                      f"({exc})") from None
         raise ModelFileError(f"{path}: '{key}' is an unsupported pickled object "
@@ -185,33 +210,62 @@ def _value(obj, path: Path, key: str):
     return obj
 
 
-def _read_pickle(path: Path) -> dict:
+def _read_file(path: Path) -> bytes:
+    """The bytes of a MANO model file, at most :data:`MANO_MAX_FILE_BYTES`."""
     try:
-        data = path.read_bytes()
+        size = path.stat().st_size
+        if size > MANO_MAX_FILE_BYTES:
+            raise ModelFileError(f"{path}: {size} bytes; a MANO model file has at most "
+                                 f"{MANO_MAX_FILE_BYTES} (the official files are ~4 MB)")
+        with open(path, "rb") as fh:  # read(n) allocates n bytes first: n from the size
+            data = fh.read(size + 1)
     except OSError as exc:
         raise ModelFileError(f"{path}: cannot read MANO model file ({exc.strerror})") from None
+    if len(data) > size:
+        raise ModelFileError(f"{path}: grew while it was read; not a stable MANO model file")
+    return data
+
+
+def _read_pickle(path: Path) -> dict:
+    data = _read_file(path)
     try:
         obj = _RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
     except pickle.UnpicklingError as exc:
         raise ModelFileError(f"{path}: not a readable MANO pickle ({exc})") from None
-    except (EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError,
-            MemoryError, ImportError, UnicodeDecodeError, OverflowError) as exc:
+    except Exception as exc:  # the pure-Python unpickler raises many types on corrupt input:
+        # EOFError, struct.error (a truncated BININT: found by tests/hostile/test_fuzz.py),
+        # KeyError (a memo index), IndexError (stack underflow), MemoryError, ...
         raise ModelFileError(f"{path}: truncated or corrupt MANO pickle "
-                             f"({type(exc).__name__}: {exc})") from None
+                             f"({type(exc).__name__}: {str(exc)[:200]})") from None
     if not isinstance(obj, dict):
         raise ModelFileError(f"{path}: expected a pickled dict, found {type(obj).__name__}")
     return obj
 
 
 def _read_npz(path: Path) -> dict:
+    """The members of :data:`_NPZ_KEYS`, each checked against :data:`MANO_MAX_ELEMENTS`
+    before it is read (``np.load`` allocates a declared shape first)."""
+    data = _read_file(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            names = {n[:-4] for n in z.namelist() if n.endswith(".npy")}
+            d = {k: read_npz_member(z, k, path, max_elements=MANO_MAX_ELEMENTS,
+                                    max_bytes=8 * MANO_MAX_ELEMENTS, kinds="biufU",
+                                    error=ModelFileError,
+                                    rule=f"a MANO array has at most {MANO_MAX_ELEMENTS} "
+                                         "numeric elements (posedirs)")
+                 for k in _NPZ_KEYS if k in names}
+    except ModelFileError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
         raise ModelFileError(f"{path}: truncated or corrupt npz ({exc})") from None
     if str(d.get("format", "")) != NPZ_FORMAT:
         raise ModelFileError(f"{path}: not an sdfprep MANO npz (format tag "
-                             f"{str(d.get('format', 'missing'))!r}, expected {NPZ_FORMAT!r})")
+                             f"{short_repr(str(d.get('format', 'missing')))}, expected "
+                             f"{NPZ_FORMAT!r})")
+    missing = [k for k in _NPZ_KEYS if k not in d]
+    if missing:
+        raise ModelFileError(f"{path}: sdfprep MANO npz lacks {', '.join(missing)}")
     d["f"] = d.pop("faces")
     d["kintree_table"] = np.stack([d.pop("parents"), np.arange(NUM_JOINTS)])
     return d
@@ -271,8 +325,26 @@ def model_from_dict(d: dict, source="<dict>", side: str | None = None) -> ManoMo
         Named in every error message.
     side : {"right", "left"}, optional
         Requested side; a model of the other hand raises :class:`ModelFileError`.
+
+    Raises
+    ------
+    ModelFileError
+        Naming `source`, for anything the values do not allow (also numpy's own TypeError,
+        ValueError, ... on a ragged or non-numeric value, and MemoryError).
     """
-    path = source
+    try:
+        return _model_from_dict(d, source, side)
+    except ModelFileError:
+        raise
+    except MemoryError:
+        raise ModelFileError(f"{source}: not enough memory for the arrays this MANO file "
+                             "declares") from None
+    except (TypeError, ValueError, IndexError, KeyError, AttributeError, OverflowError) as exc:
+        raise ModelFileError(f"{source}: malformed MANO data ({type(exc).__name__}: "
+                             f"{str(exc)[:200]})") from None
+
+
+def _model_from_dict(d: dict, path, side: str | None) -> ManoModel:
     missing = [k for k in REQUIRED_KEYS if k not in d]
     if missing:
         raise ModelFileError(f"{path}: missing MANO key(s) {missing} "

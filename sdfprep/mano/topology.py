@@ -6,8 +6,13 @@ import logging
 
 import numpy as np
 
-from ..errors import MeshError
-from .constants import NATIVE_JOINT_PART, NUM_FACES, WRIST_LOOP_LEN
+from ..errors import ConfigError, MeshError
+from .constants import (
+    NATIVE_JOINT_PART,
+    NUM_FACES,
+    REFERENCE_CAP_APEXES,
+    WRIST_LOOP_LEN,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -87,8 +92,40 @@ def _fan(loop: np.ndarray, apex_pos: int) -> np.ndarray:
     return np.array([(loop[0], loop[k + 1], loop[k]) for k in range(1, n - 1)], dtype=np.int64)
 
 
-def close_wrist(faces, vertices=None) -> np.ndarray:
-    """Close MANO's wrist opening with a fan of ``n - 2`` triangles (no new vertex).
+#: Wrist caps :func:`close_wrist` can make (see its ``cap`` parameter).
+WRIST_CAPS = ("reference", "single_fan")
+
+
+def _two_fan(loop: np.ndarray, first: int, second: int) -> np.ndarray:
+    """The reference cap: ``first`` fans over the shorter loop arc between the two apexes,
+    ``second`` over the longer one (forward arc from ``first`` on a tie).
+
+    Both arcs are walked from ``first``, so the rows come in the reference's order (the fan
+    of 122, from 38 to 215, then the fan of 215, from 118 back to 214 on the right model);
+    each triangle is ``(apex, q, p)`` for the boundary half-edge ``p -> q`` it covers, i.e.
+    oriented against the boundary like :func:`_fan`. A mirrored loop (the left model: same
+    ids, opposite direction) gets the mirrored cap, each row reversed.
+    """
+    n = len(loop)
+    i = int(np.flatnonzero(loop == first)[0])
+    j = int(np.flatnonzero(loop == second)[0])
+    forward = [int(loop[(i + k) % n]) for k in range((j - i) % n + 1)]
+    backward = [int(loop[(i - k) % n]) for k in range((i - j) % n + 1)]
+    short, long_ = (forward, backward) if len(forward) <= len(backward) else (backward, forward)
+    nxt = {int(loop[k]): int(loop[(k + 1) % n]) for k in range(n)}
+
+    def tri(apex, u, v):
+        p, q = (u, v) if nxt[u] == v else (v, u)
+        return apex, q, p
+
+    rows = [tri(first, short[k], short[k + 1]) for k in range(1, len(short) - 1)]
+    rows += [tri(second, long_[k], long_[k + 1]) for k in range(len(long_) - 2)]
+    return np.array(rows, dtype=np.int64).reshape(-1, 3)
+
+
+def close_wrist(faces, vertices=None, *, cap: str = "reference") -> np.ndarray:
+    """Close MANO's wrist opening with ``n - 2`` triangles over its ``n``-vertex loop (no new
+    vertex).
 
     Parameters
     ----------
@@ -96,9 +133,21 @@ def close_wrist(faces, vertices=None) -> np.ndarray:
         The model's faces (any consistent orientation; left models have the reverse
         winding of right ones and get a reversed cap automatically).
     vertices : (V, 3) float array, optional
-        If given, the fan apex is the loop vertex whose fan has the best worst-triangle
-        shape on these vertices (pass the template, not a posed mesh, so the faces stay
-        the same for every sample). If omitted, the apex is the loop's smallest vertex id.
+        Only for the single fan (``cap="single_fan"``, or the reference cap's fallback): the
+        fan apex is then the loop vertex whose fan has the best worst-triangle shape on these
+        vertices (pass the template, not a posed mesh, so the faces stay the same for every
+        sample). If omitted, the apex is the loop's smallest vertex id.
+    cap : {"reference", "single_fan"}
+        ``"reference"`` (default): the closed-hand topology of AlignSDF / gSDF / homan
+        (``closed_fmano.npy``): two fans from the loop vertices 122 and 215
+        (:data:`~sdfprep.mano.constants.REFERENCE_CAP_APEXES`), 122 over the shorter loop
+        arc between them (on MANO 122, 38, 92, 234, 239, 279, 215), 215 over the rest. On
+        the real right model its 14 rows are the reference's 14 triangles, in the same
+        order, each possibly rotated cyclically (same triangle, same orientation). When the
+        loop lacks either vertex, the single fan is used instead (logged).
+        ``"single_fan"``: one fan from one apex (see ``vertices``), sdfprep's cap before
+        issue 13; against the reference it moves the hand SDF near the wrist by
+        0.17-0.31 mm (measured on the real model, issue 13).
 
     Returns
     -------
@@ -110,16 +159,28 @@ def close_wrist(faces, vertices=None) -> np.ndarray:
     ------
     MeshError
         If the faces do not have exactly one boundary loop.
+    ConfigError
+        If ``cap`` is not one of :data:`WRIST_CAPS`.
     """
+    if cap not in WRIST_CAPS:
+        raise ConfigError(f"wrist cap must be one of {', '.join(WRIST_CAPS)}, got {cap!r}")
     f = _as_faces(faces)
     loops = find_boundary_loops(f)
     if len(loops) != 1:
         raise MeshError(f"expected exactly one boundary loop (the wrist), found {len(loops)} "
                         f"(lengths {[len(boundary) for boundary in loops]})")
     loop = loops[0]
-    if f.shape[0] == NUM_FACES and len(loop) != WRIST_LOOP_LEN:
+    mano_sized = f.shape[0] == NUM_FACES
+    if mano_sized and len(loop) != WRIST_LOOP_LEN:
         logger.warning("MANO-sized mesh has a %d-vertex boundary loop (expected %d)",
                        len(loop), WRIST_LOOP_LEN)
+    if cap == "reference":
+        first, second = REFERENCE_CAP_APEXES
+        if np.isin(REFERENCE_CAP_APEXES, loop).all():
+            return np.concatenate([f, _two_fan(loop, first, second)])
+        (logger.warning if mano_sized else logger.debug)(
+            "wrist loop %s lacks vertex %d or %d of the reference cap: closing it with a "
+            "single fan", loop.tolist(), first, second)
     apex = 0
     if vertices is not None:
         v = np.asarray(vertices, dtype=np.float64)
@@ -167,4 +228,4 @@ def hand_part_labels(model) -> np.ndarray:
     return np.stack([coarse, fine], axis=1)
 
 
-__all__ = ["find_boundary_loops", "close_wrist", "hand_part_labels"]
+__all__ = ["WRIST_CAPS", "find_boundary_loops", "close_wrist", "hand_part_labels"]

@@ -15,13 +15,15 @@ from ..errors import ConfigError
 from ..geometry.contact import CONTACT_RULES
 from ..geometry.double_sided import DoubleSidedConfig
 from ..geometry.sampling import SamplingConfig
-from ..shards import SHARD_FORMAT_VERSION
+from ..store.shard import SHARD_FORMAT_VERSION
 from ..tolerances import NO_INTERIOR_MIN_INSIDE_FRACTION
 
 #: Version of the signing engine's results (bump when stored SDFs of the same inputs change):
 #: part of every build's config, so a rerun over an older build's shards refuses to mix them.
 #: 2: twin faces reduced to a single-sided mesh, certified float64 distances.
-ENGINE_VERSION = 2
+#: 3: the reference's wrist cap (two fans from vertices 122 and 215), hand-surface points
+#: labelled by their source triangle, the implausible-hand filter.
+ENGINE_VERSION = 3
 
 #: On-disk format version of shards and manifest (bump on incompatible change).
 FORMAT_VERSION = SHARD_FORMAT_VERSION
@@ -53,16 +55,27 @@ class BuildConfig:
         Store the sample's image bytes in the shard.
     contact_threshold : float or None
         Reject samples whose hand-object distance exceeds this (metres); None = no filter.
-    contact_rule : {"mesh", "vertex"}
-        Which distance the contact filter uses: mesh-to-mesh (python-fcl; 0 when one solid
-        contains the other) or vertex-to-vertex (:func:`sdfprep.geometry.contact.in_contact`,
-        the same decision as the DexYCB dry run).
+    contact_rule : {"vertex", "mesh"}
+        Which distance the contact filter uses: vertex-to-vertex (the default: object
+        vertices against a KD-tree of the hand vertices, what produced the released DexYCB
+        id lists) or mesh-to-mesh (python-fcl, 0 when one solid contains the other: the
+        paper's sentence). Both through :func:`sdfprep.geometry.contact.in_contact`, the same
+        decision as the DexYCB dry run.
     reject_double_sided : bool
         Drop samples whose object (or hand) fails the double-sided test.
     min_inside_fraction : float
         Reject a sample ("no_interior_object" / "no_interior_hand") when fewer than this
         fraction of the points drawn near a mesh's surface are inside it: no stored mesh
         without an inside.
+    flag_only : bool
+        The filters flag instead of reject (a build of a published id list, ``--ids``): a
+        sample one of them would reject is built anyway, and the first such reason is its
+        ``flag`` in the manifest. The dataset's cheap prefilters (DexYCB: hand side, invalid
+        frames) still reject: an invalid frame has no hand to build.
+    check_plausibility : bool
+        Reject a sample ("implausible_hand") whose dataset wrist joint is farther from the
+        wrist of its own MANO hand than ``tolerances.WRIST_DISCREPANCY_MAX_M`` allows for
+        the dataset (a zeroed or corrupt annotation).
     engine_version : int
         :data:`ENGINE_VERSION` of the code that built it (not a choice; recorded and hashed).
     sampling, double_sided : configs of the engine.
@@ -75,9 +88,11 @@ class BuildConfig:
     precision: str = "1um"
     embed_images: bool = True
     contact_threshold: float | None = None
-    contact_rule: str = "mesh"
+    contact_rule: str = "vertex"
     reject_double_sided: bool = True
     min_inside_fraction: float = NO_INTERIOR_MIN_INSIDE_FRACTION
+    check_plausibility: bool = True
+    flag_only: bool = False
     engine_version: int = ENGINE_VERSION
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     double_sided: DoubleSidedConfig = field(default_factory=DoubleSidedConfig)

@@ -1,16 +1,7 @@
 """Running a build: which shards to build, on which executor, then the manifest and scale factor.
 
-Output directory::
-
-    OUT/build.json              what is being built: dataset, split, reader and build config + hash
-    OUT/shards/shard-00000.h5   samples (see docs/format.md), final once renamed from a
-                                unique temporary name (shard-00000.h5.tmp-<pid>-<random>)
-    OUT/shards/shard-00000.json the shard's status record: every input id, status, row, sha256
-    OUT/cache/double_sided/     per-model double-sided results (content-hashed JSON)
-    OUT/manifest.json           every input sample with status, reason, shard, row; shard hashes
-    OUT/scale_factors.json      the dataset's scale factor and its per-sample distribution
-    OUT/.sdfprep-build          marker: this directory is an sdfprep build (format, version, time)
-    OUT/.sdfprep-lock           advisory lock (``flock``) held by the driver while a build runs
+The output directory's files are named in :class:`sdfprep.store.layout.BuildLayout`, its
+records typed in :mod:`sdfprep.store.records`.
 
 The unit of work is a shard: a fixed, contiguous chunk of the split's ids (``shard_size``
 of them), so the assignment is deterministic and a rerun knows exactly which shards are done.
@@ -30,32 +21,32 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import logging
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from .. import __version__
 from .._files import LockHeld, atomic_write_json, is_empty_dir, lock_directory
 from ..errors import ConfigError
+from ..filters import filter_chain
+from ..store.layout import LOCK, MARKER, TOP_FILES, BuildLayout
+from ..store.records import (
+    MANIFEST_COLUMNS,
+    MANIFEST_EXTRA_COLUMNS,
+    Manifest,
+    ManifestShard,
+    ScaleSummary,
+    ShardRecord,
+)
+from ..tolerances import PAPER_SCALE_FACTOR_WARN, PAPER_SCALE_FACTORS
 from .config import FORMAT_VERSION, BuildConfig, config_hash
 from .scheduling import DEFAULT_WORKER_TIMEOUT, make_executor, run_shard_tasks
-from .shard_task import _valid_record, _write_json, shard_name
+from .shard_task import _write_json, valid_record
 
 log = logging.getLogger(__name__)
 
-#: The file that makes a directory an sdfprep build; written when a build starts.
-MARKER = ".sdfprep-build"
-#: The advisory lock file a running build holds (``fcntl.flock``, POSIX only).
-LOCK = ".sdfprep-lock"
-#: What a build writes in ``shards/``: shards, their records, and their temporaries.
-_SHARD_FILE = re.compile(r"shard-[0-9]{5,}\.(h5|json)")
-_SHARD_TEMP = re.compile(r"shard-[0-9]{5,}\.(h5|json)\.tmp.*")
-#: What a build writes at the top of ``OUT`` that ``--overwrite`` replaces.
-_TOP_FILES = ("manifest.json", "scale_factors.json")
+__all__ = ["LOCK", "MARKER", "BuildReport", "filter_chain", "run_build"]
 
 
 @dataclass
@@ -78,8 +69,23 @@ class BuildReport:
         return int(sum(self.rejected.values()))
 
 
-def _reason_key(reason: str) -> str:
-    return reason.split(":", 1)[0] if reason else ""
+def _compare_with_paper(dataset: str, factor: float | None) -> None:
+    """Warn when a full split's scale factor is far from the one AlignSDF hard-codes."""
+    paper = PAPER_SCALE_FACTORS.get(dataset)
+    if paper is None or not factor:
+        return
+    rel = factor / paper - 1.0
+    if abs(rel) > PAPER_SCALE_FACTOR_WARN:
+        log.warning("%s: the split's scale factor %.4f differs from the paper's %.4f by "
+                    "%+.1f %% (more than %.0f %%): models trained with AlignSDF's hard-coded "
+                    "value see differently scaled SDFs; `sdfprep stats` names the samples "
+                    "that set it", dataset, factor, paper, 100 * rel,
+                    100 * PAPER_SCALE_FACTOR_WARN)
+
+
+def _reader_options(reader) -> dict:
+    options = getattr(reader, "output_options", None)
+    return dict(options()) if options is not None else {}
 
 
 def _chunks(ids: list[str], size: int) -> list[list[str]]:
@@ -87,10 +93,10 @@ def _chunks(ids: list[str], size: int) -> list[list[str]]:
 
 
 def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: int | None = None,
+              id_list=None,
               overwrite: bool = False, verify: bool = True,
               progress: Callable[[int, int, dict], None] | None = None,
-              executor: cf.Executor | None = None, reader_options: dict | None = None,
-              retries: int = 2, scheduler: str | None = None,
+              executor: cf.Executor | None = None, retries: int = 2, scheduler: str | None = None,
               scheduler_file: str | None = None,
               worker_timeout: float = DEFAULT_WORKER_TIMEOUT,
               retry_failed: bool = False) -> BuildReport:
@@ -106,7 +112,12 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         Worker processes (one native thread each); 1 runs the shards in this process
         (:class:`~sdfprep.pipeline.scheduling.InlineExecutor`).
     limit : int, optional
-        Only the first ``limit`` ids of the split.
+        Only the first ``limit`` ids of the split (after ``id_list``).
+    id_list : sdfprep.datasets.idlists.IdList, optional
+        Build exactly the split's samples this published list names (in the split's
+        order); its digest is part of the build's identity and its description (with the
+        listed ids the split lacks) goes into the manifest. Pair it with
+        ``BuildConfig(flag_only=True)`` to build listed samples a filter would reject.
     overwrite : bool
         Replace an output built with a different configuration, or whose ``build.json`` is
         unreadable (otherwise ConfigError). Only what sdfprep wrote is deleted: the shard
@@ -121,8 +132,6 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
         Run shard tasks on this executor instead of a local process pool (one from
         :func:`~sdfprep.pipeline.scheduling.make_executor`, or any ``Executor``: one without
         ``restart()`` cannot recover from ``BrokenProcessPool``).
-    reader_options : dict, optional
-        Reader settings that change the output (hashed with the build config; paths are not).
     retry_failed : bool
         Rebuild finished shards that recorded failed samples (after the inputs were fixed);
         by default a finished shard is kept as it is, failures included.
@@ -168,7 +177,7 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
     try:
         return _build(reader, config, out, t0, workers=workers, limit=limit,
                       overwrite=overwrite, verify=verify, progress=progress,
-                      executor=executor, reader_options=reader_options, retries=retries,
+                      executor=executor, retries=retries, id_list=id_list,
                       scheduler=scheduler, scheduler_file=scheduler_file,
                       worker_timeout=worker_timeout, retry_failed=retry_failed)
     finally:
@@ -176,19 +185,31 @@ def run_build(reader, config: BuildConfig, out_dir, *, workers: int = 1, limit: 
 
 
 def _build(reader, config: BuildConfig, out: Path, t0: float, *, workers, limit, overwrite,
-           verify, progress, executor, reader_options, retries, scheduler, scheduler_file,
+           verify, progress, executor, retries, scheduler, scheduler_file, id_list,
            worker_timeout, retry_failed) -> BuildReport:
     """:func:`run_build` once ``out`` is claimed and locked."""
-    (out / "shards").mkdir(parents=True, exist_ok=True)
-    (out / "cache" / "double_sided").mkdir(parents=True, exist_ok=True)
+    layout = BuildLayout(out)
+    layout.create()
     ids = list(reader.sample_ids())
+    listed = None
+    if id_list is not None:
+        from ..datasets.idlists import restrict_ids
+
+        ids, missing = restrict_ids(ids, id_list, dataset=reader.dataset)
+        listed = {**id_list.describe(), "in_split": len(ids), "missing": list(missing)}
+        if missing:
+            log.warning("%d of the %d listed ids are not in %s %s (first: %s)", len(missing),
+                        len(id_list.ids), reader.dataset, reader.split, missing[0])
     if limit is not None:
         ids = ids[:limit]
     identity = {"format_version": FORMAT_VERSION, "dataset": reader.dataset,
                 "split": reader.split, "config": config.to_dict(),
-                "reader_options": reader_options or {}}
+                # the reader settings that change the output (SampleReader.output_options)
+                "reader_options": _reader_options(reader)}
+    if id_list is not None:
+        identity["id_list_sha256"] = id_list.digest()
     chash = config_hash(identity)
-    build_json = out / "build.json"
+    build_json = layout.build_json
     if build_json.exists():
         old = _read_build_json(build_json, overwrite)
         if old.get("config_hash") != chash:
@@ -210,18 +231,17 @@ def _build(reader, config: BuildConfig, out: Path, t0: float, *, workers, limit,
     records: dict[int, dict] = {}
     todo = []
     for k, chunk in enumerate(chunks):
-        rec = _valid_record(out, k, chunk, chash, verify)
-        if rec is not None and retry_failed and any(
-                smp["status"] == "failed" for smp in rec["samples"]):
+        rec = valid_record(layout, k, chunk, chash, verify)
+        if rec is not None and retry_failed and rec.count()["failed"]:
             # forget the record (the shard file is replaced when the rebuild is published)
-            (out / "shards" / f"{shard_name(k)}.json").unlink(missing_ok=True)
+            layout.record_path(k).unlink(missing_ok=True)
             rec = None
         if rec is not None:
             records[k] = rec
         else:
             todo.append(k)
     reused = len(records)
-    done = sum(len(r["ids"]) for r in records.values())
+    done = sum(len(r.ids) for r in records.values())
     dask = bool(scheduler or scheduler_file)
     engine = (f"Dask scheduler {scheduler or scheduler_file}" if dask else
               "a given executor" if executor is not None else f"{workers} worker process(es)")
@@ -233,8 +253,8 @@ def _build(reader, config: BuildConfig, out: Path, t0: float, *, workers, limit,
 
     def finished(rec):
         nonlocal done, counts
-        records[rec["shard_index"]] = rec
-        done += len(rec["ids"])
+        records[rec.shard_index] = rec
+        done += len(rec.ids)
         counts = _count(records.values())
         if progress:
             progress(done, len(ids), counts)
@@ -256,11 +276,10 @@ def _build(reader, config: BuildConfig, out: Path, t0: float, *, workers, limit,
 
     # Shards that could not be written: every sample of theirs is failed, with the reason.
     for k, why in failed_shards.items():
-        records[k] = {"shard_index": k, "file": None, "sha256": None, "bytes": 0,
-                      "config_hash": chash, "ids": chunks[k], "unfinished": True,
-                      "samples": [{"id": s, "status": "failed", "reason": why, "row": -1}
-                                  for s in chunks[k]]}
-    report = _write_manifest(out, reader, records, len(chunks), chash, identity)
+        records[k] = ShardRecord.failed(k, chunks[k], chash, why)
+    report = _write_manifest(out, reader, records, len(chunks), chash, identity, listed)
+    if limit is None and id_list is None:
+        _compare_with_paper(reader.dataset, report.scale_factor)
     report.shards_built = len(todo) - len(failed_shards)
     report.shards_reused = reused
     report.seconds = time.perf_counter() - t0
@@ -272,21 +291,22 @@ def _claim_output(out: Path):
 
     Returns the held :class:`~sdfprep._files.DirectoryLock` (the caller releases it).
     """
-    marker = out / MARKER
+    layout = BuildLayout(out)
+    marker = layout.marker
     try:
         # the lock file and a marker being written by a build starting at the same time
         empty = is_empty_dir(out, lambda name: name == LOCK or name.startswith(MARKER + "."))
     except NotADirectoryError:
         raise ConfigError(f"--out {out} exists and is not a directory") from None
-    legacy = (not empty and not marker.exists() and (out / "build.json").is_file()
-              and (out / "shards").is_dir())
+    legacy = (not empty and not marker.exists() and layout.build_json.is_file()
+              and layout.shards_dir.is_dir())
     if not empty and not marker.is_file() and not legacy:
         raise ConfigError(
             f"{out} is not empty and is not an sdfprep build (no {MARKER} marker); refusing "
             "to write into it: give a new or empty directory as --out")
     out.mkdir(parents=True, exist_ok=True)
     try:
-        lock = lock_directory(out / LOCK)
+        lock = lock_directory(layout.lock)
     except LockHeld as e:
         raise ConfigError(f"another build is running in {out} ({e.holder or 'pid unknown'}); "
                           "wait for it to finish or use another --out") from None
@@ -323,20 +343,21 @@ def _read_build_json(path: Path, overwrite: bool) -> dict:
 def _clear_build(out: Path) -> None:
     """Delete what a build wrote (``--overwrite``): shard files, records and their
     temporaries in ``shards/``, the manifest and scale files. Anything else stays."""
+    layout = BuildLayout(out)
     left = []
-    for p in sorted((out / "shards").iterdir()):
-        if ((_SHARD_FILE.fullmatch(p.name) or _SHARD_TEMP.fullmatch(p.name))
+    for p in sorted(layout.shards_dir.iterdir()):
+        if ((layout.is_shard_file(p.name) or layout.is_shard_temporary(p.name))
                 and (p.is_symlink() or not p.is_dir())):
             p.unlink(missing_ok=True)
         else:
             left.append(p.name)
-    for name in _TOP_FILES:
+    for name in TOP_FILES:
         (out / name).unlink(missing_ok=True)
         for stale in out.glob(f"{name}.tmp-*"):
             stale.unlink(missing_ok=True)
     if left:
         log.warning("overwrite: left %d entr%s in %s that sdfprep did not write: %s", len(left),
-                    "y" if len(left) == 1 else "ies", out / "shards", ", ".join(left))
+                    "y" if len(left) == 1 else "ies", layout.shards_dir, ", ".join(left))
 
 
 def _remove_temporaries(out: Path) -> None:
@@ -348,8 +369,9 @@ def _remove_temporaries(out: Path) -> None:
     mid-shard. A task the driver has lost that is still writing on a cluster then fails its
     rename, which is harmless: its shard was resubmitted.
     """
-    for stale in (out / "shards").glob("*.tmp*"):
-        if _SHARD_TEMP.fullmatch(stale.name) and (stale.is_symlink() or not stale.is_dir()):
+    layout = BuildLayout(out)
+    for stale in layout.shards_dir.glob("*.tmp*"):
+        if layout.is_shard_temporary(stale.name) and (stale.is_symlink() or not stale.is_dir()):
             log.debug("removing the temporary file %s", stale)
             stale.unlink(missing_ok=True)
 
@@ -361,18 +383,19 @@ def _check_published(out: Path, records: dict, chunks, chash: str, failed: dict)
     cluster and rename its own copy over the resubmitted one: same samples, different file
     bytes (timings). Then the record on disk, if it matches the file, is taken instead.
     """
+    layout = BuildLayout(out)
     for k, rec in list(records.items()):
-        file_id = rec.pop("_file_id", None)
+        file_id, rec.file_id = rec.file_id, None
         if file_id is None:
             continue
         try:
-            st = (out / rec["file"]).stat()
+            st = layout.resolve(rec.file).stat()
             same = [st.st_dev, st.st_ino] == file_id
         except OSError:
             same = False
         if same:
             continue
-        other = _valid_record(out, k, chunks[k], chash, verify=True)
+        other = valid_record(layout, k, chunks[k], chash, verify=True)
         if other is not None:
             log.warning("shard %d was replaced by another writer of the same shard; using "
                         "its record", k)
@@ -387,112 +410,51 @@ def _check_published(out: Path, records: dict, chunks, chash: str, failed: dict)
 def _count(records) -> dict:
     c = {"kept": 0, "rejected": 0, "failed": 0}
     for r in records:
-        for s in r["samples"]:
-            c[s["status"]] += 1
+        for status, n in r.count().items():
+            c[status] += n
     return c
 
 
 def _write_manifest(out: Path, reader, records: dict, n_chunks: int, chash: str,
-                    identity: dict) -> BuildReport:
-    cols = {k: [] for k in ("id", "status", "reason", "shard", "row", "inside_radius",
-                            "mesh_radius", "seconds", "twins_object", "inside_fraction")}
+                    identity: dict, listed: dict | None = None) -> BuildReport:
+    layout = BuildLayout(out)
+    cols = {k: [] for k in (*MANIFEST_COLUMNS, *MANIFEST_EXTRA_COLUMNS)}
     rejected: dict[str, int] = {}
     failures = []
     shards = []
     for k in range(n_chunks):
         rec = records[k]
-        if rec.get("file"):
-            shards.append({"index": k, "file": rec["file"], "sha256": rec["sha256"],
-                           "bytes": rec["bytes"],
-                           "samples": sum(s["status"] == "kept" for s in rec["samples"])})
-        for s in rec["samples"]:
-            cols["id"].append(s["id"])
-            cols["status"].append(s["status"])
-            cols["reason"].append(s["reason"])
-            cols["shard"].append(k if s["status"] == "kept" else -1)
-            cols["row"].append(s["row"])
-            cols["inside_radius"].append(s.get("inside_radius"))
-            cols["mesh_radius"].append(s.get("mesh_radius"))
-            cols["seconds"].append(s.get("seconds"))
-            cols["twins_object"].append(s.get("twins_object"))
-            cols["inside_fraction"].append(s.get("inside_fraction"))
-            if s["status"] == "rejected":
-                key = _reason_key(s["reason"])
-                rejected[key] = rejected.get(key, 0) + 1
-            elif s["status"] == "failed":
-                failures.append((s["id"], s["reason"]))
+        if rec.file:
+            shards.append(ManifestShard(k, rec.file, rec.sha256, rec.bytes, rec.count()["kept"]))
+        for s in rec.samples:
+            cols["id"].append(s.id)
+            cols["status"].append(s.status)
+            cols["reason"].append(s.reason)
+            cols["shard"].append(k if s.status == "kept" else -1)
+            cols["row"].append(s.row)
+            for name in MANIFEST_EXTRA_COLUMNS:
+                cols[name].append(getattr(s, name))
+            if s.status == "rejected":
+                rejected[s.reason_key] = rejected.get(s.reason_key, 0) + 1
+            elif s.status == "failed":
+                failures.append((s.id, s.reason))
     kept = cols["status"].count("kept")
-    radii = np.array([r for r, st in zip(cols["inside_radius"], cols["status"], strict=True)
-                      if st == "kept" and r], float)
-    scale = scale_summary(radii, np.array([r for r, st in zip(cols["mesh_radius"], cols["status"],
-                                                              strict=True)
-                                           if st == "kept" and r], float))
-    manifest = {
-        "filter_chain": filter_chain(len(cols["id"]), rejected, len(failures)),
-        "format": "sdfprep-manifest", "format_version": FORMAT_VERSION,
-        "sdfprep_version": __version__, "dataset": reader.dataset, "split": reader.split,
-        "config_hash": chash, "config": identity["config"],
-        "counts": {"total": len(cols["id"]), "kept": kept, "rejected": rejected,
-                   "failed": len(failures)},
-        "scale_factor": scale.get("scale_factor"),
-        "shards": shards, "samples": cols,
-    }
-    _write_json(out / "manifest.json", manifest)
-    _write_json(out / "scale_factors.json", {"dataset": reader.dataset, "split": reader.split,
-                                             **scale})
+    kept_entries = [s for k in range(n_chunks) for s in records[k].samples if s.status == "kept"]
+    scale = ScaleSummary.from_radii(
+        reader.dataset, reader.split,
+        [s.inside_radius for s in kept_entries if s.inside_radius],
+        [s.mesh_radius for s in kept_entries if s.mesh_radius])
+    manifest = Manifest(
+        dataset=reader.dataset, split=reader.split, config_hash=chash,
+        config=identity["config"],
+        counts={"total": len(cols["id"]), "kept": kept, "rejected": rejected,
+                "failed": len(failures)},
+        scale_factor=scale.scale_factor,
+        filter_chain=filter_chain(len(cols["id"]), rejected, len(failures)),
+        shards=shards, samples=cols, sdfprep_version=__version__, id_list=listed)
+    _write_json(layout.manifest, manifest.to_dict())
+    _write_json(layout.scale_factors, scale.to_dict())
     return BuildReport(str(out), len(cols["id"]), kept, rejected, len(failures), 0, 0,
-                       scale.get("scale_factor"), 0.0, failures)
+                       scale.scale_factor, 0.0, failures)
 
 
-#: Filters in the order a build applies them, with the label of what survives each.
-FILTER_ORDER = (("side", "hand side"), ("invalid_frame", "valid frame"),
-                ("no_contact", "contact"), ("double_sided_object", "object double-sided test"),
-                ("double_sided_hand", "hand double-sided test"),
-                ("no_interior_object", "object has an inside"),
-                ("no_interior_hand", "hand has an inside"))
-
-
-def filter_chain(total: int, rejected: dict, failed: int) -> list:
-    """[(step, samples remaining), ...]: the split, then after each filter that removed any."""
-    chain = [["input samples", total]]
-    left = total
-    for key, label in FILTER_ORDER:
-        if rejected.get(key):
-            left -= rejected[key]
-            chain.append([label, left])
-    for key, n in rejected.items():  # any other filter a reader may add
-        if key not in dict(FILTER_ORDER):
-            left -= n
-            chain.append([key, left])
-    if failed:
-        left -= failed
-        chain.append(["without errors", left])
-    return chain
-
-
-def scale_summary(inside_radii: np.ndarray, mesh_radii: np.ndarray) -> dict:
-    """The dataset scale factor (AlignSDF ``SdfScaleFactor``) and its per-sample distribution.
-
-    Definition (AlignSDF's author): the inverse of the largest distance from the wrist of
-    any point inside the hand or the object, over the whole split. ``inside_radii`` are the
-    per-sample maxima over sampled inside points (metres); ``mesh_radii`` the per-sample
-    maxima over hand and object vertices, an upper bound that does not depend on sampling.
-    """
-    if len(inside_radii) == 0:
-        return {"scale_factor": None, "samples": 0,
-                "definition": "1 / max distance from the wrist of a point inside hand or object"}
-    per_sample = 1.0 / inside_radii
-    return {
-        "scale_factor": float(1.0 / inside_radii.max()),
-        "max_inside_radius_m": float(inside_radii.max()),
-        "samples": int(len(inside_radii)),
-        "definition": "1 / max over kept samples of the largest distance from the wrist "
-                      "(MANO joint 0) of a sampled point with sdf_hand < 0 or sdf_obj < 0",
-        # the dataset factor is the minimum of the per-sample factors 1 / r_i
-        "per_sample_scale_quantiles": {f"q{q:g}": float(np.quantile(per_sample, q))
-                                       for q in (0.0, 0.001, 0.01, 0.1, 0.5, 0.9, 1.0)},
-        "per_sample_inside_radius_m": {"min": float(inside_radii.min()),
-                                       "median": float(np.median(inside_radii)),
-                                       "max": float(inside_radii.max())},
-        "mesh_vertex_scale_factor": float(1.0 / mesh_radii.max()) if len(mesh_radii) else None,
-    }

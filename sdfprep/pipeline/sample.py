@@ -14,10 +14,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..datasets.base import HandObjectSample
+from ..filters import Rejection
 from ..geometry.contact import contact_measures
 from ..geometry.double_sided import DoubleSidedCache, DoubleSidedResult
 from ..geometry.sampling import NOISE_UNIFORM, SOURCE_HAND, SOURCE_OBJECT, sample_sdf
 from ..geometry.signed import MeshSDF
+from ..mano.labels import point_part_labels
+from ..store.sample import StoredSample
+from ..tolerances import WRIST_DISCREPANCY_MAX_M
 from .config import BuildConfig, sample_seed
 
 log = logging.getLogger(__name__)
@@ -26,15 +30,18 @@ log = logging.getLogger(__name__)
 class SampleOutcome:
     """What processing one input sample produced.
 
-    ``status`` is "kept" (``arrays`` and ``meta`` hold the data), "rejected" (a filter said
+    ``status`` is "kept" (``stored`` holds what the shard stores), "rejected" (a filter said
     no; ``reason`` says which and why) or "failed" (an error; ``reason`` is the message).
+    ``measures`` holds the filters' measurements of every sample that got that far (kept or
+    rejected: contact, double-sided ratios, twin faces, inside fractions, radii), which the
+    shard record keeps (:class:`~sdfprep.store.records.SampleEntry`).
     """
 
     sample_id: str
     status: str
     reason: str = ""
-    arrays: dict = field(default_factory=dict)
-    meta: dict = field(default_factory=dict)
+    stored: StoredSample | None = None
+    measures: dict = field(default_factory=dict)
     seconds: float = 0.0
 
 
@@ -73,6 +80,30 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
     Raises whatever the geometry raises for unusable meshes (the caller records failures).
     """
     t0 = time.perf_counter()
+    flags: list[str] = []
+    measures: dict = {"wrist_discrepancy": sample.wrist_discrepancy,
+                      "warnings": list(sample.warnings),
+                      "object_model_id": sample.object_model_id}
+
+    def refuse(reason: str) -> SampleOutcome | None:
+        """The rejection, or None when filters only flag (a build of a published id list):
+        the sample is then built anyway and the first such reason is its ``flag``."""
+        if config.flag_only:
+            flags.append(reason)
+            return None
+        return SampleOutcome(sample.sample_id, "rejected", reason, measures=measures,
+                             seconds=time.perf_counter() - t0)
+
+    # A hand annotation whose joints and mesh describe different hands (a zeroed or corrupt
+    # file) is rejected before any mesh work: its wrist frame would be wrong.
+    limit = WRIST_DISCREPANCY_MAX_M.get(sample.dataset)
+    if (config.check_plausibility and limit is not None
+            and not sample.wrist_discrepancy <= limit):  # NaN is implausible too
+        out = refuse(Rejection.IMPLAUSIBLE_HAND.reason(
+            f"the dataset's wrist joint is {sample.wrist_discrepancy * 1e3:.2f} mm from the "
+            f"wrist of its MANO hand (> {limit * 1e3:.2f} mm)"))
+        if out is not None:
+            return out
     wrist = np.asarray(sample.hand_joints[0], np.float64)
     hand_v = sample.hand_vertices - wrist
     obj_v = sample.object_vertices - wrist
@@ -89,29 +120,31 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
         hand_ds = ds_cache.test(hand_v, sample.hand_faces, name=f"{sample.sample_id} hand")
     contact = contact_measures(hand_v, sample.hand_faces, obj_v, sample.object_faces,
                                hand_sdf=hand, object_sdf=obj, threads=threads)
-    meta = {
+    meta = measures
+    meta.update({
         "double_sided_object": _ds_record(obj_ds),
         "double_sided_hand": _ds_record(hand_ds),
         "contact": [contact.mesh_distance, contact.vertex_distance, float(contact.intersecting),
                     contact.penetration_depth, contact.object_penetration_depth],
         "twins_object": _twin_record(obj),
-    }
+        "mano_fit_error": sample.mano_fit_error,
+    })
     # the contact decision shared with the DexYCB dry run (sdfprep.geometry.contact.in_contact)
     if (config.contact_threshold is not None
             and not contact.in_contact(config.contact_rule, config.contact_threshold)):
         d = contact.distance(config.contact_rule)
-        return SampleOutcome(
-            sample.sample_id, "rejected",
-            f"no_contact: {config.contact_rule} distance {d * 1e3:.2f} mm > "
-            f"{config.contact_threshold * 1e3:.2f} mm", meta=meta,
-            seconds=time.perf_counter() - t0)
+        out = refuse(Rejection.NO_CONTACT.reason(
+            f"{config.contact_rule} distance {d * 1e3:.2f} mm > "
+            f"{config.contact_threshold * 1e3:.2f} mm"))
+        if out is not None:
+            return out
 
     if config.reject_double_sided:
         for name, res in (("object", obj_ds), ("hand", hand_ds)):
             if res is not None and res.rejected:
-                return SampleOutcome(sample.sample_id, "rejected",
-                                     f"double_sided_{name}: {res.reason}", meta=meta,
-                                     seconds=time.perf_counter() - t0)
+                out = refuse(Rejection(f"double_sided_{name}").reason(res.reason))
+                if out is not None:
+                    return out
     seed = sample_seed(config.seed, sample.dataset, sample.split, sample.sample_id)
     s = sample_sdf(hand_v, sample.hand_faces, obj_v, sample.object_faces, seed=seed,
                    config=config.sampling, threads=threads, hand_sdf=hand, object_sdf=obj)
@@ -124,13 +157,14 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
     meta["inside_fraction"] = inside
     for name, frac, mesh in (("hand", inside[0], hand), ("object", inside[1], obj)):
         if frac < config.min_inside_fraction:
-            return SampleOutcome(
-                sample.sample_id, "rejected",
-                f"no_interior_{name}: {100 * frac:.2f} % of the points drawn near the {name} "
+            out = refuse(Rejection(f"no_interior_{name}").reason(
+                f"{100 * frac:.2f} % of the points drawn near the {name} "
                 f"surface are inside it (< {100 * config.min_inside_fraction:.2f} %; sign "
                 f"method {mesh.method}, {mesh.twins.opposite_sets} two-sided twin sets, "
-                f"{mesh.twins.dropped_faces} faces dropped)", meta=meta,
-                seconds=time.perf_counter() - t0)
+                f"{mesh.twins.dropped_faces} faces dropped)"))
+            if out is not None:
+                return out
+    meta["flag"] = flags[0] if flags else ""
 
     # Four blocks (own mesh x own sign), each shuffled at build time so that training reads
     # one contiguous window per block. Positive = own-mesh SDF > 0 (reference: s > 0 -> pos).
@@ -144,7 +178,10 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
             order.append(idx)
             sizes.append(len(idx))
     order = np.concatenate(order)
-    labels = sample.hand_face_labels[s.hand_triangle]  # (N, 2) coarse, fine of nearest triangle
+    # (N, 2) coarse, fine: of the triangle a hand-surface point was drawn from, of the
+    # nearest hand triangle for every other point (as the reference labels them)
+    labels = point_part_labels(sample.hand_face_labels, s.hand_triangle, s.source_triangle,
+                               s.source_mesh == SOURCE_HAND)
     points = np.column_stack([s.points, s.sdf_hand, s.sdf_obj])[order]
     point_labels = np.column_stack([labels[:, 0], labels[:, 1], s.noise_level]
                                    ).astype(np.uint8)[order]
@@ -153,35 +190,41 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
     radii = np.linalg.norm(s.points, axis=1)
     R, scale = _rotation_scale(sample.object_transform)
     centroid_cam = sample.object_vertices.mean(axis=0)
-    meta.update({
-        "block_sizes": sizes,
-        "inside_radius": float(radii[inside_any].max()) if inside_any.any() else 0.0,
-        "mesh_radius": float(max(np.linalg.norm(hand_v, axis=1).max(),
-                                 np.linalg.norm(obj_v, axis=1).max())),
-        "norm_centre": s.normalisation.centre,  # wrist frame
-        "norm_radius": s.normalisation.radius,
-        "sign_method": [s.sign_method["hand"], s.sign_method["object"]],
-        "exact_winding_points": s.exact_winding_points,
-        "joints_cam": sample.hand_joints,
-        "joints_wrist": sample.hand_joints - wrist,
-        "wrist_cam": wrist,
-        "mano_pose": sample.mano_pose,
-        "mano_betas": sample.mano_betas,
-        "mano_fit_error": sample.mano_fit_error,
-        "object_centroid_cam": centroid_cam,
-        "object_translation_wrist": centroid_cam - wrist,
-        "object_rotation": R,
-        "object_scale": scale,
-        "object_transform": sample.object_transform,
-        "camera_intrinsics": sample.camera_intrinsics,
-        "object_model_id": sample.object_model_id,
-        "image_path": sample.image_path,
-        "hand_side": sample.hand_side,
-        "extra": sample.extra,
-        "seed": seed,
-        "uniform_points": int((s.noise_level == NOISE_UNIFORM).sum()),
-    })
-    arrays = {"points": points, "hand_triangle": s.hand_triangle[order].astype(np.int16),
-              "point_labels": point_labels, "image": sample.image}
-    return SampleOutcome(sample.sample_id, "kept", "", arrays=arrays, meta=meta,
+    meta["inside_radius"] = float(radii[inside_any].max()) if inside_any.any() else 0.0
+    meta["mesh_radius"] = float(max(np.linalg.norm(hand_v, axis=1).max(),
+                                    np.linalg.norm(obj_v, axis=1).max()))
+    stored = StoredSample(
+        points=points, hand_triangle=s.hand_triangle[order].astype(np.int16),
+        point_labels=point_labels, block_sizes=sizes, image=sample.image or b"",
+        # a sample of a published list that a filter would have rejected says so
+        extra={**sample.extra, "flag": meta["flag"]} if meta["flag"] else sample.extra,
+        inside_radius=meta["inside_radius"], mesh_radius=meta["mesh_radius"],
+        double_sided_object=meta["double_sided_object"],
+        double_sided_hand=meta["double_sided_hand"], contact=meta["contact"],
+        twins_object=meta["twins_object"], inside_fraction=inside,
+        norm_centre=s.normalisation.centre,  # wrist frame
+        norm_radius=s.normalisation.radius,
+        sign_method=[s.sign_method["hand"], s.sign_method["object"]],
+        exact_winding_points=s.exact_winding_points,
+        joints_cam=sample.hand_joints,
+        joints_wrist=sample.hand_joints - wrist,
+        wrist_cam=wrist,
+        mano_pose=sample.mano_pose,
+        mano_betas=sample.mano_betas,
+        mano_fit_error=sample.mano_fit_error,
+        wrist_discrepancy=sample.wrist_discrepancy,
+        object_centroid_cam=centroid_cam,
+        object_translation_wrist=centroid_cam - wrist,
+        object_rotation=R,
+        object_scale=scale,
+        object_transform=sample.object_transform,
+        camera_intrinsics=sample.camera_intrinsics,
+        object_model_id=sample.object_model_id,
+        image_path=sample.image_path,
+        hand_side=sample.hand_side,
+        seed=seed,
+        sample_id=sample.sample_id,
+        seconds=0.0,  # set by the shard task, which times the whole sample
+    )
+    return SampleOutcome(sample.sample_id, "kept", "", stored=stored, measures=meta,
                          seconds=time.perf_counter() - t0)

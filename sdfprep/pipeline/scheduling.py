@@ -34,6 +34,7 @@ to make sdfprep's ``retries`` the only count (see ``docs/cluster.md``).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import concurrent.futures.process  # noqa: F401 - cf.process.BrokenProcessPool, also inline
 import contextlib
 import logging
 import sys
@@ -346,9 +347,15 @@ def run_shard_tasks(reader, config, chunks, todo, out, chash, executor, finished
     charged one attempt. On the local pool a dead process breaks every task in flight, so
     those shards are only *suspects*: each is then run alone, and a pool that breaks with one
     task in flight charges that task. A shard charged more than ``retries`` times is failed.
+
+    Isolation: a shard charged once is resubmitted with ``isolate=True``, which builds each of
+    its samples in a child process, so a sample that crashes its process (a signal) is
+    recorded failed by itself, with the signal and its input files, and the shard's other
+    samples are built.
     """
     failed: dict[int, str] = {}
     attempts = {k: 0 for k in todo}
+    isolated: set[int] = set()
     suspects: set[int] = set()
     queue = deque(todo)
     in_flight: dict[cf.Future, int] = {}
@@ -359,6 +366,7 @@ def run_shard_tasks(reader, config, chunks, todo, out, chash, executor, finished
 
     def charge(k, why):
         attempts[k] += 1
+        isolated.add(k)  # the next attempt builds each sample in its own process
         if attempts[k] > retries:
             failed[k] = f"shard failed: {why}; gave up after {attempts[k]} attempt(s)"
             log.error("shard %d: %s", k, failed[k])
@@ -369,7 +377,11 @@ def run_shard_tasks(reader, config, chunks, todo, out, chash, executor, finished
 
     def submit(k):
         try:
-            fut = executor.submit(build_shard, reader, config, k, chunks[k], out, chash)
+            if k in isolated:
+                fut = executor.submit(build_shard, reader, config, k, chunks[k], out, chash,
+                                      isolate=True)
+            else:
+                fut = executor.submit(build_shard, reader, config, k, chunks[k], out, chash)
         except cf.process.BrokenProcessPool as exc:
             return exc
         except RuntimeError as exc:  # the executor (Dask client) is shut down

@@ -7,7 +7,11 @@ characteristic 1; closed with 14 triangles it is a sphere), 16 joints in MANO's 
 order and kinematic tree, smooth skinning weights, a sparse joint regressor, small pose
 blend shapes, 20 stored shape components of which the first 10 are used, a 45 x 45 PCA
 articulation basis and a non-zero mean articulation. Fingertips sit at the vertex ids that
-manopth uses (745 thumb, 317 index, 444 (left: 445) middle, 556 ring, 673 little).
+manopth uses (745 thumb, 317 index, 444 (left: 445) middle, 556 ring, 673 little), and the
+wrist opening has the real right model's vertex ids in its order
+(:data:`~sdfprep.mano.constants.REFERENCE_WRIST_LOOP`, so the reference wrist cap of
+:func:`~sdfprep.mano.close_wrist` applies to it; where on the wrist each id lies is not
+copied).
 
 Frame and units copy the real right model: metres, fingers point along -x from a wrist at
 x ~ +0.095, the index finger is on the +z side, the back of the hand faces +y, the thumb
@@ -40,6 +44,7 @@ from ..mano.constants import (
     NUM_JOINTS,
     NUM_VERTS,
     PARENTS,
+    REFERENCE_WRIST_LOOP,
     TIP_VERTEX_IDS,
     WRIST_LOOP_LEN,
 )
@@ -368,11 +373,13 @@ def _verts_of(b, idx):
     return np.array([b.verts[i] for i in idx])
 
 
-def _permutation(tip_vertex):
-    """new id -> old id, placing the tip vertices at manopth's ids."""
+def _permutation(tip_vertex, wrist_loop):
+    """new id -> old id, placing the tip vertices at manopth's ids and the wrist loop (old
+    ids in boundary order) at the real right model's loop ids, in the same order."""
     order = list(range(NUM_VERTS))
     wanted = [(tip_vertex[n], _TIP_IDS_R[n]) for n in ("thumb", "index", "middle", "ring", "pinky")]
     wanted.append((tip_vertex["middle_b"], TIP_VERTEX_IDS["left"][2]))
+    wanted += list(zip((int(v) for v in wrist_loop), REFERENCE_WRIST_LOOP, strict=True))
     for old, target in wanted:
         pos = order.index(old)
         order[pos], order[target] = order[target], order[pos]
@@ -429,8 +436,11 @@ def _smooth_fields(verts, n, rng, amp):
 
 @functools.cache
 def _right_arrays():
+    from ..mano.topology import find_boundary_loops
+
     verts0, faces0, meta = _build_right_mesh()
-    order = _permutation(meta["tip_vertex"])
+    (loop,) = find_boundary_loops(faces0)
+    order = _permutation(meta["tip_vertex"], loop)
     inv = np.empty_like(order)
     inv[order] = np.arange(NUM_VERTS)
     verts = verts0[order]

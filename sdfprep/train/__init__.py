@@ -7,7 +7,8 @@
 
 ``import sdfprep.train`` does not import torch: the names above are loaded on first access
 (raising :class:`~sdfprep.errors.MissingDependencyError` when torch is not installed).
-The numpy-only pieces live in :mod:`sdfprep.train.reader` and :mod:`sdfprep.train.augment`.
+The numpy-only pieces live in :mod:`sdfprep.store.reader` (reading builds) and
+:mod:`sdfprep.train.augment`.
 """
 
 from __future__ import annotations

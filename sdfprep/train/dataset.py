@@ -29,8 +29,8 @@ import numpy as np
 
 from .._optional import require
 from ..errors import ConfigError, DatasetError
+from ..store import ShardReader, cyclic_window, resolve_source
 from .augment import left_multiply_z, rotate_image, rotation_z
-from .reader import ShardReader, cyclic_window, resolve_source
 
 torch = require("torch")
 
@@ -53,6 +53,9 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         Points drawn from the positive and the negative block of each mesh (hand and object):
         the reference's 500 + 500 per mesh. A block with fewer (filtered) rows than asked is
         repeated cyclically (a draw with replacement).
+    scale_from : path, optional
+        Another build (the train split's) whose scale factor to use: a test split must be
+        normalised with its train split's factor.
     scale_factor : float, optional
         Dataset scale factor ``S``. Default: the build's ``scale_factors.json`` (use the train
         split's value for evaluation too). Pass 7.018621123357809 (ObMan) or
@@ -84,7 +87,7 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
     """
 
     def __init__(self, source, *, n_pos: int = 500, n_neg: int = 500,
-                 scale_factor: float | None = None, augment: bool = True,
+                 scale_factor: float | None = None, scale_from=None, augment: bool = True,
                  rotation_deg: float | None = None, far_filter: float | None = 2.0,
                  label_clamp: float | None = 0.05, object_labels: str = "ignore",
                  image: bool = True, normalize=True, seed: int = 0,
@@ -99,6 +102,12 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         self.index = resolve_source(source)
         if len(self.index) == 0:
             raise DatasetError(f"{source}: no kept samples")
+        if scale_from is not None:
+            if scale_factor is not None:
+                raise ConfigError("give scale_factor or scale_from, not both")
+            from ..store import scale_factor_of
+
+            scale_factor = scale_factor_of(scale_from)
         if scale_factor is None:
             scale_factor = self.index.scale_factor
             if scale_factor is None:

@@ -79,7 +79,7 @@ def test_forged_dtype_in_a_shapenet_cache_is_a_clear_error_not_a_crash(tmp_path)
         from sdfprep.datasets.shapenet import restricted_load
         from sdfprep.errors import DatasetError
         try:
-            restricted_load({str(path)!r}, "ShapeNet cache")
+            restricted_load({str(path)!r})
         except DatasetError as exc:
             assert "model_normalized.pkl" in str(exc), exc
             raise SystemExit(7)
@@ -130,4 +130,4 @@ def test_refusal_names_the_file(tmp_path):
     path = tmp_path / "meta.pkl"
     path.write_bytes(pickle.dumps(_Call(bytearray, (10**9,)), protocol=2))
     with pytest.raises(DatasetError, match="meta.pkl"):
-        restricted_load(str(path), "ObMan sample 00000001: meta")
+        restricted_load(str(path))

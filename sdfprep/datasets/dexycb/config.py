@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 import os
 from dataclasses import dataclass
 
@@ -18,12 +19,26 @@ JPEG_QUALITY = 95
 #: Default contact threshold (metres): hand and object at most 5 mm apart.
 CONTACT_THRESHOLD = CONTACT_THRESHOLD_M
 _SIDES = ("right", "left")
+#: Largest frame step accepted (a DexYCB sequence has fewer frames than this).
+MAX_FRAME_STEP = 1000
 
 
 def _as_path_str(value, name) -> str:
     if isinstance(value, (str, os.PathLike)) and os.fspath(value):
         return os.fspath(value)
     raise ConfigError(f"DexYCBConfig.{name} must be a non-empty path, got {value!r}")
+
+
+def check_hand_options(config, name: str) -> None:
+    """Validate a reader config's ``wrist_cap`` and ``hand_labels`` (shared by the readers)."""
+    from ...mano import WRIST_CAPS
+
+    if config.wrist_cap not in WRIST_CAPS:
+        raise ConfigError(f"{name}.wrist_cap must be one of {WRIST_CAPS}, got "
+                          f"{config.wrist_cap!r}")
+    if config.hand_labels is not None:
+        object.__setattr__(config, "hand_labels", _as_path_str(config.hand_labels,
+                                                                "hand_labels"))
 
 
 @dataclass(frozen=True)
@@ -45,6 +60,17 @@ class DexYCBConfig:
     strict : bool
         Require the official layout (10 subjects x 100 sequences) so indices are the
         toolkit's; False reads partial copies (indices then differ from published lists).
+    frame_step : int
+        Keep only frames whose index within their sequence is a multiple of this (1: every
+        frame, the default and the AlignSDF lists; 5: gSDF's ``s0`` lists, which keep
+        frames 0, 5, 10, ... of every (sequence, camera)). Sample ids stay the toolkit
+        indices of the kept frames (not renumbered), so they match gSDF's published ids.
+        Applied by :meth:`DexYCBReader.sample_ids`.
+    wrist_cap : {"reference", "single_fan"}
+        How the hand's wrist is closed (:func:`sdfprep.mano.close_wrist`; default the
+        reference's two fans).
+    hand_labels : str, optional
+        The user's ``face2label_sealed.npy``; default: labels from the skinning weights.
     """
 
     dexycb_root: str
@@ -53,8 +79,12 @@ class DexYCBConfig:
     subset: str = "train"
     sides: tuple[str, ...] = ("right",)
     strict: bool = True
+    frame_step: int = 1
+    wrist_cap: str = "reference"
+    hand_labels: str | None = None
 
     def __post_init__(self):
+        check_hand_options(self, "DexYCBConfig")
         object.__setattr__(self, "dexycb_root", _as_path_str(self.dexycb_root, "dexycb_root"))
         object.__setattr__(self, "mano_root", _as_path_str(self.mano_root, "mano_root"))
         setup, subset = normalise_setup(self.setup, self.subset)
@@ -72,6 +102,12 @@ class DexYCBConfig:
         object.__setattr__(self, "sides", sides)
         if not isinstance(self.strict, bool):
             raise ConfigError(f"DexYCBConfig.strict must be a bool, got {self.strict!r}")
+        step = self.frame_step
+        if isinstance(step, bool) or not isinstance(step, numbers.Integral) \
+                or not 1 <= step <= MAX_FRAME_STEP:
+            raise ConfigError(f"DexYCBConfig.frame_step must be an int from 1 to "
+                              f"{MAX_FRAME_STEP}, got {step!r}")
+        object.__setattr__(self, "frame_step", int(step))
 
     @property
     def split(self) -> str:
@@ -79,4 +115,4 @@ class DexYCBConfig:
 
 
 __all__ = ["CONTACT_RULES", "CONTACT_THRESHOLD", "CROP_SIZE", "DexYCBConfig", "JPEG_QUALITY",
-           "OUT_SIZE"]
+           "MAX_FRAME_STEP", "OUT_SIZE"]

@@ -19,7 +19,9 @@ from pathlib import Path
 
 from ..._files import atomic_write_json
 from ...errors import ConfigError, SdfprepError
+from ...filters import Rejection, reason_key
 from ...geometry.contact import in_contact
+from ...tolerances import WRIST_DISCREPANCY_MAX_M
 from .config import CONTACT_RULES, CONTACT_THRESHOLD
 from .reader import DexYCBReader
 
@@ -30,7 +32,8 @@ logger = logging.getLogger(__name__)
 class SampleStatus:
     """Outcome of the filter chain for one sample.
 
-    status : {"kept", "side", "invalid", "no_contact", "error"}
+    status : {"kept", "side", "invalid_frame", "no_contact", "error"}
+        "kept" or the :class:`~sdfprep.filters.Rejection` key a build records.
         The first filter that removed it ("kept" if none did).
     mesh_distance, vertex_distance : float
         Metres (:class:`~sdfprep.geometry.contact.ContactDistances`: the mesh distance is 0
@@ -76,6 +79,7 @@ class FilterCounts:
     raw: int = 0
     after_side: int = 0
     after_valid: int = 0
+    after_plausible: int = 0
     after_contact: int = 0
     errors: int = 0
     samples: list[SampleStatus] = field(default_factory=list)
@@ -87,8 +91,10 @@ class FilterCounts:
     def chain(self) -> list[tuple[str, int]]:
         """``[(step, count), ...]`` in filter order, for printing."""
         sides = "+".join(self.sides)
+        plausible = [("plausible hand annotation", self.after_plausible)] if (
+            self.after_plausible != self.after_valid) else []
         return [("split", self.raw), (f"{sides} hand", self.after_side),
-                ("valid frame", self.after_valid),
+                ("valid frame", self.after_valid), *plausible,
                 (f"contact ({self.contact_rule} <= {self.threshold * 1000:g} mm)",
                  self.after_contact)]
 
@@ -110,8 +116,9 @@ class FilterCounts:
         return d
 
 
-def evaluate_sample(reader: DexYCBReader, sample_id, contact_rule: str = "mesh",
-                    threshold: float = CONTACT_THRESHOLD) -> SampleStatus:
+def evaluate_sample(reader: DexYCBReader, sample_id, contact_rule: str = "vertex",
+                    threshold: float = CONTACT_THRESHOLD,
+                    plausibility: bool = True) -> SampleStatus:
     """The filter chain for one sample (side, validity, contact), without its image.
 
     Parameters
@@ -129,25 +136,33 @@ def evaluate_sample(reader: DexYCBReader, sample_id, contact_rule: str = "mesh",
         Both contact distances are recorded when the sample reaches the contact test.
     """
     ref = reader.ref(sample_id)
-    if ref.mano_side not in reader.config.sides:
-        return SampleStatus(ref.sample_id, "side", f"{ref.mano_side} hand", ref.mano_side)
+    # the build's own prefilters (hand side, invalid frame), as a build applies them
+    why = reader.prefilter(ref)
+    if why is not None:
+        return SampleStatus(ref.sample_id, reason_key(why), why.split(":", 1)[1].strip(),
+                            ref.mano_side)
     labels = reader.read_labels(ref)
-    valid, reason = reader.frame_validity(ref, labels)
-    if not valid:
-        return SampleStatus(ref.sample_id, "invalid", reason, ref.mano_side)
+    # the build's plausibility filter: the label's wrist against the pose_m forward pass
+    gap = reader.wrist_discrepancy(ref, labels)
+    limit = WRIST_DISCREPANCY_MAX_M["dexycb"]
+    if plausibility and not gap <= limit:
+        return SampleStatus(ref.sample_id, Rejection.IMPLAUSIBLE_HAND.value,
+                            f"the dataset's wrist joint is {gap * 1e3:.2f} mm from the wrist "
+                            f"of its MANO hand (> {limit * 1e3:.2f} mm)", ref.mano_side)
     d = reader.hand_object_distances(ref, labels)
     ok = d.in_contact(contact_rule, threshold)
     reason = "ok" if ok else (f"{contact_rule} distance {d.distance(contact_rule) * 1000:.2f} "
                               f"mm > {threshold * 1000:.2f} mm")
-    return SampleStatus(ref.sample_id, "kept" if ok else "no_contact", reason, ref.mano_side,
+    return SampleStatus(ref.sample_id, "kept" if ok else Rejection.NO_CONTACT.value, reason,
+                        ref.mano_side,
                         d.mesh_distance, d.vertex_distance)
 
 def _evaluate_chunk(reader: DexYCBReader, ids: Sequence[str], rule: str, threshold: float,
-                    on_error: str) -> list[SampleStatus]:
+                    on_error: str, plausibility: bool = True) -> list[SampleStatus]:
     out = []
     for sid in ids:
         try:
-            out.append(evaluate_sample(reader, sid, rule, threshold))
+            out.append(evaluate_sample(reader, sid, rule, threshold, plausibility))
         except SdfprepError as exc:
             if on_error == "raise":
                 raise
@@ -162,10 +177,10 @@ def _worker_init():
     pin_threads(1)
 
 
-def count_filters(reader: DexYCBReader, contact_rule: str = "mesh",
+def count_filters(reader: DexYCBReader, contact_rule: str = "vertex",
                   threshold: float = CONTACT_THRESHOLD, workers: int = 1,
                   sample_ids: Iterable[str] | None = None, on_error: str = "record",
-                  chunk_size: int = 256) -> FilterCounts:
+                  chunk_size: int = 256, plausibility: bool = True) -> FilterCounts:
     """Dry run: the split's size and the count after each filter, without sampling.
 
     Filters in order: hand side in ``reader.config.sides`` (from ``meta.yml``); valid frame
@@ -213,7 +228,8 @@ def count_filters(reader: DexYCBReader, contact_rule: str = "mesh",
         raise ConfigError(f"on_error must be 'record' or 'raise', got {on_error!r}")
     ids = reader.sample_ids() if sample_ids is None else [str(s) for s in sample_ids]
     if workers == 1 or len(ids) <= chunk_size:
-        statuses = _evaluate_chunk(reader, ids, contact_rule, threshold, on_error)
+        statuses = _evaluate_chunk(reader, ids, contact_rule, threshold, on_error,
+                                   plausibility)
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -222,7 +238,8 @@ def count_filters(reader: DexYCBReader, contact_rule: str = "mesh",
         statuses = []
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
                                  initializer=_worker_init) as pool:
-            futs = [pool.submit(_evaluate_chunk, reader, c, contact_rule, threshold, on_error)
+            futs = [pool.submit(_evaluate_chunk, reader, c, contact_rule, threshold, on_error,
+                                plausibility)
                     for c in chunks]
             for fu in futs:
                 statuses.extend(fu.result())
@@ -233,8 +250,9 @@ def count_filters(reader: DexYCBReader, contact_rule: str = "mesh",
     for s in statuses:
         by[s.status] = by.get(s.status, 0) + 1
     fc.errors = by.get("error", 0)
-    fc.after_side = fc.raw - by.get("side", 0)
-    fc.after_valid = fc.after_side - by.get("invalid", 0) - fc.errors
+    fc.after_side = fc.raw - by.get(Rejection.SIDE.value, 0)
+    fc.after_valid = fc.after_side - by.get(Rejection.INVALID_FRAME.value, 0) - fc.errors
+    fc.after_plausible = fc.after_valid - by.get(Rejection.IMPLAUSIBLE_HAND.value, 0)
     fc.after_contact = by.get("kept", 0)
     logger.info("DexYCB %s dry run: %s", reader.split,
                 ", ".join(f"{k} {v}" for k, v in fc.chain()))

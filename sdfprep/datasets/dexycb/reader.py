@@ -37,7 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import ConfigError, DatasetError, MeshError, SdfprepError
+from ..._npz import read_npz_member
+from ...errors import ConfigError, DatasetError, MeshError, SdfprepError, error_context
+from ...filters import Rejection
 from ...geometry.contact import ContactDistances, contact_distances
 from ..base import HandObjectSample
 from .config import CROP_SIZE, JPEG_QUALITY, OUT_SIZE, DexYCBConfig
@@ -83,27 +85,11 @@ def _small_npz_member(z: zipfile.ZipFile, key: str, path) -> np.ndarray:
     ``np.load`` allocates the declared shape (and inflates the member) before any check, so
     a 1 kB file could ask for gigabytes. Here the ``.npy`` header is read from the member
     stream, its dtype must be numeric and its shape at most :data:`LABEL_MAX_ELEMENTS`
-    elements; only then is the data read.
+    elements; only then is the data read (:func:`sdfprep._npz.read_npz_member`).
     """
-    fmt = np.lib.format
-    with z.open(f"{key}.npy") as fh:
-        version = fmt.read_magic(fh)
-        if version == (1, 0):
-            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
-        elif version in ((2, 0), (3, 0)):
-            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
-        else:
-            raise DatasetError(f"{path}: '{key}' has an unknown .npy version {version}")
-        n = int(np.prod(shape, dtype=np.int64)) if shape else 1
-        if dtype.kind not in "biuf" or n > LABEL_MAX_ELEMENTS:
-            raise DatasetError(f"{path}: '{key}' declares {dtype} {shape}; a DexYCB label array "
-                               f"is numeric with at most {LABEL_MAX_ELEMENTS} elements")
-        data = fh.read(n * dtype.itemsize + 1)
-    if len(data) != n * dtype.itemsize:
-        raise DatasetError(f"{path}: '{key}' holds {len(data)} bytes, its header declares "
-                           f"{n * dtype.itemsize}")
-    a = np.frombuffer(data, dtype=dtype)
-    return a.reshape(shape, order="F" if fortran else "C")
+    return read_npz_member(z, key, path, max_elements=LABEL_MAX_ELEMENTS, error=DatasetError,
+                           rule=f"a DexYCB label array is numeric with at most "
+                                f"{LABEL_MAX_ELEMENTS} elements")
 
 
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9_.\-]+")
@@ -177,12 +163,20 @@ class DexYCBReader:
             return self._index
 
     def __len__(self) -> int:
+        """Samples of the split, every frame (``frame_step`` not applied)."""
         return len(self.index())
 
     def sample_ids(self) -> list[str]:
-        """All sample ids of the split in toolkit order, before any filtering:
-        ``f"{index:08d}"`` for index 0 .. N-1."""
-        return [f"{i:08d}" for i in range(len(self.index()))]
+        """The split's sample ids in toolkit order, before any filtering: ``f"{index:08d}"``
+        for index 0 .. N-1, keeping only frames whose index within their sequence is a
+        multiple of ``config.frame_step``.
+
+        gSDF's ``s0`` lists keep every 5th frame this way: zerchen/gSDF@05101b5
+        ``preprocess/cocoify_dexycb.py``, ``preprocess()``, skips a sample when
+        ``frame_idx % 5 != 0``, ``frame_idx`` being the number of its ``color_%06d.jpg``
+        (the frame within the sequence, from 0), and keeps the toolkit index as the id.
+        """
+        return [f"{i:08d}" for i in self.index().sample_indices(self.config.frame_step)]
 
     def ref(self, sample_id) -> SampleRef:
         """Where a sample's files are (subject, sequence, serial, frame) and its metadata.
@@ -212,14 +206,11 @@ class DexYCBReader:
         with self._lock:
             hit = self._mano.get(side)
             if hit is None:
-                from ...mano import close_wrist, hand_part_labels, load_mano
+                from ...mano import closed_hand
 
-                model = load_mano(self.config.mano_root, side=side)
-                faces = close_wrist(model.faces)
-                labels = hand_part_labels(model)
-                faces.setflags(write=False)
-                labels.setflags(write=False)
-                hit = self._mano[side] = (model, faces, labels)
+                hit = self._mano[side] = closed_hand(self.config.mano_root, side,
+                                                     wrist_cap=self.config.wrist_cap,
+                                                     hand_labels=self.config.hand_labels)
             return hit
 
     def _cached(self, cache: dict, key, load):
@@ -243,7 +234,7 @@ class DexYCBReader:
         data = load_yaml(path, "MANO calibration")
         try:
             b = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
-        except (TypeError, KeyError, ValueError) as exc:
+        except (TypeError, KeyError, ValueError, OverflowError) as exc:  # Overflow: 10**400
             raise DatasetError(f"{path}: MANO calibration needs 'betas' (10 floats) "
                                f"({type(exc).__name__}: {exc})") from None
         if b.shape != (10,) or not np.all(np.isfinite(b)):
@@ -262,7 +253,7 @@ class DexYCBReader:
         try:
             c = data["color"]
             fx, fy, ppx, ppy = (float(c[k]) for k in ("fx", "fy", "ppx", "ppy"))
-        except (TypeError, KeyError, ValueError) as exc:
+        except (TypeError, KeyError, ValueError, OverflowError) as exc:  # Overflow: 10**400
             raise DatasetError(f"{path}: intrinsics need 'color': {{fx, fy, ppx, ppy}} "
                                f"({type(exc).__name__}: {exc})") from None
         K = np.array([[fx, 0.0, ppx], [0.0, fy, ppy], [0.0, 0.0, 1.0]])
@@ -292,7 +283,8 @@ class DexYCBReader:
         path = self.root / "models" / name / "textured_simple.obj"
         if not path.is_file():
             raise DatasetError(f"{path}: YCB model {name} not found")
-        v, f = parse_obj(str(path), f"YCB model {name}")
+        with error_context(f"YCB model {name}"):
+            v, f = parse_obj(str(path))
         v.setflags(write=False)
         f.setflags(write=False)
         return (v, f, str(path))
@@ -386,15 +378,42 @@ class DexYCBReader:
         """
         ref = self._as_ref(sample_id)
         if ref.mano_side not in self.config.sides:
-            return f"side: {ref.mano_side} hand (building {'+'.join(self.config.sides)})"
+            return Rejection.SIDE.reason(
+                f"{ref.mano_side} hand (building {'+'.join(self.config.sides)})")
         valid, reason = self.frame_validity(ref)
-        return None if valid else f"invalid_frame: {reason}"
+        return None if valid else Rejection.INVALID_FRAME.reason(reason)
 
     def describe(self) -> dict:
         """Paths and options, for build.json."""
         c = self.config
         return {"dexycb_root": str(c.dexycb_root), "mano_root": str(c.mano_root),
-                "setup": c.setup, "subset": c.subset, "sides": list(c.sides), "strict": c.strict}
+                "setup": c.setup, "subset": c.subset, **self.output_options(),
+                "frame_step": c.frame_step}
+
+    def input_files(self, sample_id) -> list[str]:
+        """The dataset files a sample is read from (named when building it crashed)."""
+        return [str(self.labels_path(sample_id))]
+
+    def output_options(self) -> dict:
+        """The settings that change what is built (JSON-ready, no paths), hashed into the
+        build config by :func:`sdfprep.pipeline.run.run_build`.
+
+        Returns
+        -------
+        dict
+            ``{"sides": [str, ...], "strict": bool}`` (what ``build-dexycb`` hashes today),
+            plus ``"frame_step": int`` when it is not 1, so builds of every frame keep the
+            configuration hash they had before the option existed.
+        """
+        from ...mano import labels_digest
+
+        c = self.config
+        opts = {"sides": list(c.sides), "strict": c.strict, "wrist_cap": c.wrist_cap}
+        if c.frame_step != 1:
+            opts["frame_step"] = c.frame_step
+        if c.hand_labels is not None:
+            opts["hand_labels_sha256"] = labels_digest(c.hand_labels)
+        return opts
 
     def _hand(self, ref: SampleRef, lab: FrameLabels):
         from ...mano import mano_forward
@@ -420,6 +439,14 @@ class DexYCBReader:
         T[:3, :] = lab.pose_y[ref.ycb_grasp_ind]
         v_cam = v_rest @ T[:3, :3].T + T[:3, 3]
         return T, v_cam, v_rest, faces
+
+    def wrist_discrepancy(self, sample_id, labels: FrameLabels | None = None) -> float:
+        """Metres: the label's ``joint_3d[0]`` against the wrist of the ``pose_m`` forward
+        pass (what :meth:`load` puts in ``HandObjectSample.wrist_discrepancy``)."""
+        ref = self._as_ref(sample_id)
+        lab = self.read_labels(ref) if labels is None else labels
+        hand = self._hand(ref, lab)[0]
+        return float(np.linalg.norm(hand.joints[0] - lab.joint_3d[0]))
 
     def hand_object_distances(self, sample_id,
                               labels: FrameLabels | None = None) -> ContactDistances:
@@ -530,6 +557,8 @@ class DexYCBReader:
             image=image,
             image_path=ref.color_relpath,
             extra=extra,
+            # plausibility: the label's wrist against the wrist of the pose_m forward pass
+            wrist_discrepancy=float(np.linalg.norm(hand.joints[0] - lab.joint_3d[0])),
         )
 
     def _crop_bytes(self, ref: SampleRef, origin) -> bytes:

@@ -72,6 +72,11 @@ YCB_CLASSES: dict[int, str] = {
 
 #: Sequences per subject in the official release (the toolkit asserts it).
 SEQUENCES_PER_SUBJECT = 100
+#: Frames a sequence's ``meta.yml`` may declare. DexYCB's recordings are a few seconds at
+#: 30 fps (S0 train: 465,504 samples in 800 sequences x 8 cameras, ~73 frames each); the bound
+#: leaves 100x headroom and keeps a split index (``SplitIndex.refs``: one record per frame)
+#: from being asked for 10^18 frames by one file.
+SEQUENCE_MAX_FRAMES = 10_000
 
 SETUPS = ("s0", "s1", "s2", "s3")
 SUBSETS = ("train", "val", "test")
@@ -204,11 +209,76 @@ YAML_MAX_BYTES = 1 << 20
 #: Aliases a DexYCB YAML file may hold (its files have none): a 582-byte file of nested
 #: aliases otherwise expands to gigabytes once traversed ("billion laughs").
 YAML_MAX_ALIASES = 64
+#: Nodes (scalars and collections) a DexYCB YAML file may expand to with its aliases followed
+#: (meta.yml has ~40, an intrinsics file ~30). 64 aliases alone still allow 3^21 nodes
+#: (three aliases of the previous level per level), which ``np.asarray``, ``str`` or ``repr``
+#: of the value would traverse.
+YAML_MAX_NODES = 100_000
+#: Nesting depth of collections (DexYCB's files nest 3 deep: extrinsics, camera, matrix).
+#: PyYAML composes and builds ``!!python/tuple`` recursively, one Python frame per level: 500
+#: brackets raise RecursionError.
+YAML_MAX_DEPTH = 16
+#: Characters of one scalar (DexYCB's longest are ~40-character calibration names). PyYAML
+#: converts a sexagesimal int ``1:2:3:...`` of n parts with n big-integer multiplications
+#: (quadratic: a 200 kB scalar runs for minutes) and refuses ints over 4,300 digits.
+YAML_MAX_SCALAR_CHARS = 1024
+
+
+def _check_yaml_events(events, path, what: str) -> None:
+    """Refuse, from the parser's events and before anything is built, a YAML stream beyond
+    :data:`YAML_MAX_ALIASES`, :data:`YAML_MAX_NODES`, :data:`YAML_MAX_DEPTH` or
+    :data:`YAML_MAX_SCALAR_CHARS`."""
+    sizes: dict[str, int] = {}  # anchor -> nodes of the anchored value, aliases followed
+    open_: list[list] = []  # per open collection: [anchor, its nodes so far]
+    total = aliases = 0
+
+    def count(n: int):
+        nonlocal total
+        total += n
+        if total > YAML_MAX_NODES:
+            raise DatasetError(f"{path}: {what} expands to more than {YAML_MAX_NODES} YAML "
+                               "nodes with its aliases followed; refusing a possible alias bomb")
+
+    for ev in events:
+        if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            count(1)
+            open_.append([ev.anchor, 1])
+            if len(open_) > YAML_MAX_DEPTH:
+                raise DatasetError(f"{path}: {what} nests collections more than "
+                                   f"{YAML_MAX_DEPTH} deep; not a DexYCB YAML file")
+            continue
+        if isinstance(ev, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+            anchor, n = open_.pop()
+        elif isinstance(ev, yaml.ScalarEvent):
+            if len(ev.value) > YAML_MAX_SCALAR_CHARS:
+                raise DatasetError(f"{path}: {what} holds a scalar of {len(ev.value)} "
+                                   f"characters (at most {YAML_MAX_SCALAR_CHARS}); not a "
+                                   "DexYCB YAML file")
+            anchor, n = ev.anchor, 1
+            count(1)
+        elif isinstance(ev, yaml.AliasEvent):
+            aliases += 1
+            if aliases > YAML_MAX_ALIASES:
+                raise DatasetError(f"{path}: {what} holds more than {YAML_MAX_ALIASES} YAML "
+                                   "aliases; refusing a possible alias bomb")
+            # an alias of a collection still open (a recursive alias) counts 1
+            anchor, n = None, sizes.get(ev.anchor, 1)
+            count(n)
+        else:
+            continue
+        if anchor is not None:
+            sizes[anchor] = n
+        if open_:
+            open_[-1][1] += n
 
 
 def load_yaml(path: str | os.PathLike, what: str = "YAML file"):
-    """Read a DexYCB YAML file; DatasetError naming the file if it is missing or unparsable,
-    larger than :data:`YAML_MAX_BYTES` or holding more than :data:`YAML_MAX_ALIASES` aliases."""
+    """Read a DexYCB YAML file; DatasetError naming the file if it is missing, unparsable or
+    holds a value PyYAML cannot convert, or is beyond the bounds above (checked on the
+    parser's events before anything is built): larger than :data:`YAML_MAX_BYTES`, more
+    than :data:`YAML_MAX_ALIASES` aliases or :data:`YAML_MAX_NODES` nodes once they are
+    followed, nested deeper than :data:`YAML_MAX_DEPTH`, a scalar longer than
+    :data:`YAML_MAX_SCALAR_CHARS`."""
     path = Path(path)
     try:
         with open(path, "rb") as fh:
@@ -217,11 +287,7 @@ def load_yaml(path: str | os.PathLike, what: str = "YAML file"):
             raise DatasetError(f"{path}: {what} is larger than {YAML_MAX_BYTES} bytes; not a "
                                "DexYCB YAML file")
         text = data.decode("utf-8")
-        events = yaml.parse(text, Loader=_MetaLoader)
-        aliases = sum(isinstance(ev, yaml.AliasEvent) for ev in events)
-        if aliases > YAML_MAX_ALIASES:
-            raise DatasetError(f"{path}: {what} holds {aliases} YAML aliases (at most "
-                               f"{YAML_MAX_ALIASES}); refusing a possible alias bomb")
+        _check_yaml_events(yaml.parse(text, Loader=_MetaLoader), path, what)
         return yaml.load(text, Loader=_MetaLoader)  # noqa: S506 - a SafeLoader subclass
     except FileNotFoundError:
         raise DatasetError(f"{path}: {what} not found") from None
@@ -230,6 +296,12 @@ def load_yaml(path: str | os.PathLike, what: str = "YAML file"):
     except yaml.YAMLError as exc:
         raise DatasetError(
             f"{path}: {what} is not valid YAML ({str(exc).splitlines()[0]})") from exc
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError) as exc:
+        # PyYAML's constructors raise these for values they cannot convert (found by
+        # tests/hostile/test_fuzz.py): ``2020-13-45`` (ValueError), ``!!int ''`` (IndexError),
+        # ``!!bool maybe`` (KeyError), ``!!timestamp x`` (AttributeError)
+        raise DatasetError(f"{path}: {what} holds a value YAML cannot convert "
+                           f"({type(exc).__name__}: {str(exc)[:200]})") from exc
 
 
 @dataclass(frozen=True)
@@ -296,10 +368,11 @@ def read_sequence_meta(dexycb_root: str | os.PathLike, subject: str, sequence: s
         calib = list(meta["mano_calib"])
         serials = tuple(str(s) for s in meta.get("serials") or ())
         extr = str(meta.get("extrinsics", ""))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: int(.inf)
         raise DatasetError(f"{where}: meta.yml has a malformed value ({exc})") from exc
-    if num_frames < 0:
-        raise DatasetError(f"{where}: num_frames must be >= 0, got {num_frames}")
+    if not 0 <= num_frames <= SEQUENCE_MAX_FRAMES:
+        raise DatasetError(f"{where}: num_frames must be 0..{SEQUENCE_MAX_FRAMES}, "
+                           f"got {num_frames}")
     if not ycb_ids or any(y not in YCB_CLASSES for y in ycb_ids):
         raise DatasetError(f"{where}: ycb_ids {list(ycb_ids)} are not DexYCB class ids 1-21")
     if not 0 <= grasp < len(ycb_ids):
@@ -412,6 +485,7 @@ class SplitIndex:
         self.setup, self.subset = setup, subset
         self._blocks = list(blocks)
         self._starts = [b.start for b in self._blocks]
+        self._by_key: dict[tuple[str, str, str], _Block] | None = None
         self.total = int(total)
 
     def __len__(self) -> int:
@@ -425,6 +499,28 @@ class SplitIndex:
         m = b.meta
         return SampleRef(index, m.subject, m.sequence, b.serial, index - b.start, m.mano_side,
                          m.mano_calib, m.ycb_ids, m.ycb_grasp_ind, m.num_frames)
+
+    def sample_indices(self, frame_step: int = 1) -> list[int]:
+        """Toolkit indices of the samples whose frame (index within its sequence) is a
+        multiple of ``frame_step``, in toolkit order (``frame_step=1``: 0 .. N-1)."""
+        if isinstance(frame_step, bool) or not isinstance(frame_step, int) or frame_step < 1:
+            raise ConfigError(f"frame_step must be a positive int, got {frame_step!r}")
+        if frame_step == 1:
+            return list(range(self.total))
+        out: list[int] = []
+        for b in self._blocks:
+            out.extend(range(b.start, b.start + b.meta.num_frames, frame_step))
+        return out
+
+    def index_of(self, subject: str, sequence: str, serial: str, frame: int) -> int | None:
+        """Toolkit index of (subject directory, sequence directory, camera serial, frame),
+        or None when the split has no such sample."""
+        if self._by_key is None:
+            self._by_key = {(b.meta.subject, b.meta.sequence, b.serial): b for b in self._blocks}
+        b = self._by_key.get((subject, sequence, serial))
+        if b is None or not 0 <= frame < b.meta.num_frames:
+            return None
+        return b.start + frame
 
     def refs(self) -> list[SampleRef]:
         out = []

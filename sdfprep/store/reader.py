@@ -1,6 +1,7 @@
 """Process-safe, lazy access to the samples of an sdfprep build (numpy and h5py only).
 
-Used by :class:`sdfprep.train.HandObjectSDFDataset` and by :mod:`sdfprep.export`. No torch.
+Used by :class:`sdfprep.train.HandObjectSDFDataset`, :mod:`sdfprep.export` and
+:mod:`sdfprep.stats`. No torch.
 
 * :func:`resolve_source` turns an output directory (its ``manifest.json``) or a list of shard
   files into an index of samples (shard, row, id) in manifest order, plus the dataset name
@@ -25,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError
-from ..shards import decode_points, open_shard, validate_block_rows
-from ..stats import load_manifest
+from .layout import BuildLayout
+from .records import Manifest, ScaleSummary
+from .shard import decode_points, open_shard, read_rows, validate_block_rows
 
 log = logging.getLogger(__name__)
 
@@ -63,14 +65,29 @@ class SampleIndex:
         return len(self.row)
 
 
+def scale_factor_of(build) -> float:
+    """The dataset scale factor of the build in ``build`` (its ``scale_factors.json``): the
+    factor to normalise another split with (a test split takes its train split's).
+
+    Raises
+    ------
+    DatasetError
+        No or an unreadable ``scale_factors.json``, or a build that kept nothing.
+    """
+    path = BuildLayout(build).scale_factors
+    if not path.exists():
+        raise DatasetError(f"{build}: no scale_factors.json (not an sdfprep build?)")
+    sf = ScaleSummary.load(path).scale_factor
+    if sf is None:
+        raise DatasetError(f"{path}: the build kept no sample, so it has no scale factor")
+    return float(sf)
+
+
 def _read_scale_factor(out_dir: Path) -> float | None:
-    path = out_dir / "scale_factors.json"
+    path = BuildLayout(out_dir).scale_factors
     if not path.exists():
         return None
-    try:
-        return float(json.loads(path.read_text())["scale_factor"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise DatasetError(f"{path}: unreadable scale factor ({exc})") from exc
+    return ScaleSummary.load(path).scale_factor
 
 
 def resolve_source(source) -> SampleIndex:
@@ -91,16 +108,13 @@ def resolve_source(source) -> SampleIndex:
     """
     if isinstance(source, (str, os.PathLike)) and Path(source).is_dir():
         out = Path(source)
-        m = load_manifest(out)
-        files = {int(s["index"]): str(out / s["file"]) for s in m["shards"]}
+        layout = BuildLayout(out)
+        m = Manifest.load(out)
+        files = {idx: str(layout.resolve(f)) for idx, f in m.shard_files().items()}
         order = sorted(files)
         pos = {idx: k for k, idx in enumerate(order)}
-        cols = m["samples"]
         shard, row, ids = [], [], []
-        for sid, st, sh, r in zip(cols["id"], cols["status"], cols["shard"], cols["row"],
-                                  strict=True):
-            if st != "kept":
-                continue
+        for sid, sh, r in m.kept():
             if sh not in pos:
                 raise DatasetError(f"{out}/manifest.json: sample {sid} is kept in shard {sh}, "
                                    "which the manifest does not list")
@@ -111,8 +125,8 @@ def resolve_source(source) -> SampleIndex:
             if not Path(files[idx]).exists():
                 raise DatasetError(f"{files[idx]}: shard listed in the manifest is missing")
         return SampleIndex(tuple(files[i] for i in order), np.asarray(shard, np.int64),
-                           np.asarray(row, np.int64), tuple(ids), str(m["dataset"]),
-                           str(m["split"]), _read_scale_factor(out))
+                           np.asarray(row, np.int64), tuple(ids), m.dataset, m.split,
+                           _read_scale_factor(out))
     paths = [source] if isinstance(source, (str, os.PathLike)) else list(source)
     if not paths:
         raise ConfigError("no shard files given")
@@ -184,9 +198,12 @@ class ShardReader:
         m = self._meta.get(k)
         if m is None:
             f = self.file(k)
-            m = {name: f["samples"][name][()] for name in f["samples"]}
+            where = self.paths[k]
+            m = {name: read_rows(f["samples"][name], None, None, where)
+                 for name in f["samples"]}
             for name in ("block_rows", "images_offsets", "meta_json_offsets"):
-                m[name] = f[name][()].astype(np.int64) if name in f else None
+                m[name] = (read_rows(f[name], None, None, where).astype(np.int64)
+                           if name in f else None)
             m["block_rows"] = validate_block_rows(m["block_rows"], len(f["points"]),
                                                   self.paths[k])
             m["attrs"] = dict(f.attrs)
@@ -198,11 +215,18 @@ class ShardReader:
         """Rows ``[start, stop)`` of shard ``k``: points (n, 5) float32 metres (decoded) and
         optionally labels (n, 3) uint8 and hand triangles (n,) int16 (one slice each)."""
         ds = self._datasets(k)
-        out = [decode_points(ds[0][start:stop], ds[3])]
-        if labels:
-            out.append(ds[1][start:stop])
-        if triangles:
-            out.append(ds[2][start:stop])
+        try:
+            out = [decode_points(ds[0][start:stop], ds[3])]
+            if labels:
+                out.append(ds[1][start:stop])
+            if triangles:
+                out.append(ds[2][start:stop])
+        except (OSError, ValueError) as exc:  # a checksum mismatch, a damaged chunk
+            names = "/points" + (", /point_labels" if labels else "") + (
+                ", /hand_triangle" if triangles else "")
+            raise DatasetError(f"{self.paths[k]}: {names} rows [{start}, {stop}) cannot be read "
+                               f"({exc}); the shard is damaged: restore it, or rebuild it "
+                               "(rerun the build)") from exc
         return out
 
     def _datasets(self, k: int):
@@ -243,7 +267,7 @@ class ShardReader:
         ds = self._ds.get(key)
         if ds is None:
             ds = self._ds[key] = self.file(k)[name]
-        return ds[s:e].tobytes()
+        return read_rows(ds, s, e, self.paths[k]).tobytes()
 
     def meta_json(self, k: int, row: int) -> dict:
         b = self.payload(k, "meta_json", row)

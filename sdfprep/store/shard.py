@@ -1,4 +1,4 @@
-"""Sharded HDF5 storage of SDF samples: the writer used by builds and a minimal reader.
+"""The shard file: HDF5 layout, the writer used by builds, opening and decoding for readers.
 
 The schema is documented in ``docs/format.md``; a shard is readable with h5py alone.
 In short, per shard file:
@@ -21,6 +21,8 @@ In short, per shard file:
   normalisation, filters' measurements, timings);
 * ``images`` (bytes) + ``images_offsets`` (n + 1) and ``meta_json`` + ``meta_json_offsets``:
   variable-size payloads as flat byte arrays with offsets (no vlen types).
+* every dataset carries HDF5's Fletcher-32 checksum per chunk (root attribute
+  ``checksums``): a damaged chunk fails its read (:func:`read_rows` names file, dataset, rows).
 
 Files are written to a temporary name, flushed, fsynced and renamed: a shard file that exists
 under its final name is complete (builds stage each shard under a unique
@@ -36,10 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from ._optional import require
-from .errors import DatasetError
-from .tolerances import SIGN_CONVENTION
+from .. import __version__
+from .._optional import require
+from ..errors import DatasetError
+from ..tolerances import SIGN_CONVENTION
+from .sample import SAMPLE_FIELDS, StoredSample
 
 SHARD_FORMAT = "sdfprep-shard"
 FRAME = ("wrist: origin at MANO joint 0 (the wrist), axes of the camera "
@@ -47,42 +50,6 @@ FRAME = ("wrist: origin at MANO joint 0 (the wrist), axes of the camera "
 POINT_COLUMNS = ("x", "y", "z", "sdf_hand", "sdf_obj")
 LABEL_COLUMNS = ("part_coarse", "part_fine", "noise_level")
 BLOCKS = ("hand_pos", "hand_neg", "obj_pos", "obj_neg")
-
-#: Per-sample fields: name -> (shape after the sample axis, dtype).
-SAMPLE_FIELDS = {
-    "joints_cam": ((21, 3), "f4"),
-    "joints_wrist": ((21, 3), "f4"),
-    "wrist_cam": ((3,), "f8"),
-    "mano_pose": ((48,), "f4"),
-    "mano_betas": ((10,), "f4"),
-    "mano_fit_error": ((), "f4"),
-    "object_centroid_cam": ((3,), "f8"),
-    "object_translation_wrist": ((3,), "f4"),
-    "object_rotation": ((3, 3), "f4"),
-    "object_scale": ((), "f4"),
-    "object_transform": ((4, 4), "f8"),
-    "camera_intrinsics": ((3, 3), "f4"),
-    "norm_centre": ((3,), "f8"),
-    "norm_radius": ((), "f8"),
-    "inside_radius": ((), "f8"),
-    "mesh_radius": ((), "f8"),
-    "double_sided_object": ((3,), "f4"),
-    "double_sided_hand": ((3,), "f4"),
-    "contact": ((5,), "f8"),
-    "exact_winding_points": ((), "i4"),
-    # twin faces of the object's mesh: sets, two-sided sets, reoriented, dropped, seen from
-    # both sides
-    "twins_object": ((5,), "i4"),
-    # fraction of the points drawn near each mesh's surface that are inside it (hand, object)
-    "inside_fraction": ((2,), "f4"),
-    "seconds": ((), "f4"),
-    "seed": ((), "u8"),
-    "sample_id": ((), "S32"),
-    "object_model_id": ((), "S96"),
-    "image_path": ((), "S160"),
-    "hand_side": ((), "S8"),
-    "sign_method": ((2,), "S16"),
-}
 
 #: Shard format version (root attribute ``format_version``); readers accept only this one.
 SHARD_FORMAT_VERSION = 2
@@ -144,7 +111,7 @@ class ShardWriter:
             "point_columns": ",".join(POINT_COLUMNS), "label_columns": ",".join(LABEL_COLUMNS),
             "blocks": ",".join(BLOCKS), "point_precision": precision,
             "point_quantum": MICROMETRE if precision == "1um" else 1.0,
-            "point_chunk_rows": POINT_CHUNK_ROWS,
+            "point_chunk_rows": POINT_CHUNK_ROWS, "checksums": "fletcher32",
         })
         f.attrs.update(attrs)
         self.quantum = MICROMETRE if precision == "1um" else 1.0
@@ -153,22 +120,29 @@ class ShardWriter:
         # minimal bit width, lossless, and ~20 % faster to read than the float variant of
         # the filter. gzip on top saves nothing (measured) and halves read speed.
         point_filters = {"scaleoffset": 0} if precision == "1um" else comp
-        f.create_dataset("points", (0, 5), pdt, maxshape=(None, 5),
-                         chunks=(POINT_CHUNK_ROWS, 5), **point_filters)
+        # Every dataset carries HDF5's Fletcher-32 checksum per chunk: a flipped byte in a
+        # copied shard makes the read of that chunk fail (a DatasetError naming the file,
+        # dataset and rows) instead of returning changed values. Cost: bench/bench_read.py.
+        ck = {"fletcher32": True}
+        if precision == "1um":
+            _create_checked_integer_points(f, pdt)
+        else:
+            f.create_dataset("points", (0, 5), pdt, maxshape=(None, 5),
+                             chunks=(POINT_CHUNK_ROWS, 5), **point_filters, **ck)
         f.create_dataset("hand_triangle", (0,), "i2", maxshape=(None,),
-                         chunks=(POINT_CHUNK_ROWS,), **comp)
+                         chunks=(POINT_CHUNK_ROWS,), **comp, **ck)
         f.create_dataset("point_labels", (0, 3), "u1", maxshape=(None, 3),
-                         chunks=(POINT_CHUNK_ROWS, 3), **comp)
+                         chunks=(POINT_CHUNK_ROWS, 3), **comp, **ck)
         f.create_dataset("block_rows", (0, 4, 2), "i8", maxshape=(None, 4, 2),
-                         chunks=(256, 4, 2))
+                         chunks=(256, 4, 2), **ck)
         g = f.create_group("samples")
         for name, (shape, dt) in SAMPLE_FIELDS.items():
             g.create_dataset(name, (0,) + shape, dt, maxshape=(None,) + shape,
-                             chunks=(64,) + shape)
+                             chunks=(64,) + shape, **ck)
         for name in ("images", "meta_json"):
-            f.create_dataset(name, (0,), "u1", maxshape=(None,), chunks=(1 << 16,))
+            f.create_dataset(name, (0,), "u1", maxshape=(None,), chunks=(1 << 16,), **ck)
             f.create_dataset(f"{name}_offsets", (1,), "i8", maxshape=(None,), chunks=(256,),
-                             data=np.zeros(1, np.int64))
+                             data=np.zeros(1, np.int64), **ck)
 
     def _append(self, name: str, value: np.ndarray):
         ds = self.file[name]
@@ -177,13 +151,19 @@ class ShardWriter:
         ds[n:] = value
         return n
 
-    def add(self, outcome) -> int:
-        """Append one kept :class:`~sdfprep.pipeline.sample.SampleOutcome`; returns its row."""
-        a, m = outcome.arrays, outcome.meta
-        points = encode_points(a["points"], self.file["points"].dtype, self.quantum)
-        tri = np.asarray(a["hand_triangle"], np.int16)
-        labels = np.asarray(a["point_labels"], np.uint8)
-        sizes = np.asarray(m["block_sizes"], np.int64)
+    def add(self, sample: StoredSample) -> int:
+        """Append one kept sample; returns its row.
+
+        Raises
+        ------
+        ValueError
+            Before anything is written: non-finite points, or block sizes that do not add
+            up to the points.
+        """
+        points = encode_points(sample.points, self.file["points"].dtype, self.quantum)
+        tri = np.asarray(sample.hand_triangle, np.int16)
+        labels = np.asarray(sample.point_labels, np.uint8)
+        sizes = np.asarray(sample.block_sizes, np.int64)
         if sizes.shape != (4,) or sizes.sum() != len(points):
             raise ValueError(f"block sizes {sizes.tolist()} do not add up to {len(points)} rows")
         keep_positive_sign(points, sizes)
@@ -210,17 +190,10 @@ class ShardWriter:
         for arr in (points, tri, labels, block_rows):
             self._hash.update(np.ascontiguousarray(arr).tobytes())
         self.rows += total
-        values = dict(m)
-        values["sample_id"] = outcome.sample_id
-        values["seconds"] = outcome.seconds
-        for name, (shape, dt) in SAMPLE_FIELDS.items():
-            v = values[name]
-            if dt.startswith("S"):
-                v = np.asarray(v, dtype=dt)
-            self._append(f"samples/{name}", np.asarray(v).astype(dt).reshape((1,) + shape))
-        image = a.get("image") or b""
-        self._payload("images", image)
-        extra = json.dumps(_jsonable(m.get("extra", {})), sort_keys=True).encode()
+        for name, value in sample.field_values().items():
+            self._append(f"samples/{name}", value)
+        self._payload("images", sample.image or b"")
+        extra = json.dumps(_jsonable(sample.extra or {}), sort_keys=True).encode()
         self._payload("meta_json", extra)
         self.n += 1
         return self.n - 1
@@ -254,6 +227,27 @@ class ShardWriter:
             self.file.close()
         finally:
             self.tmp.unlink(missing_ok=True)
+
+
+def _create_checked_integer_points(f, dtype) -> None:
+    """``points`` (0, 5) growable int32 under the lossless integer scale-offset filter
+    (minimum bits per chunk) followed by Fletcher-32.
+
+    h5py's high-level ``create_dataset`` refuses ``fletcher32`` beside any scale-offset filter
+    ("potentially lossy"), although HDF5 applies the checksum after the (here lossless,
+    ``scale 0`` integer) encoding and verifies it on every read; the property list is built
+    with HDF5's own calls instead. Readers need nothing special: HDF5 undoes both filters.
+    """
+    h5py = require("h5py")
+    from h5py import h5d, h5p, h5s, h5t, h5z
+
+    dcpl = h5p.create(h5p.DATASET_CREATE)
+    dcpl.set_chunk((POINT_CHUNK_ROWS, 5))
+    dcpl.set_scaleoffset(h5z.SO_INT, 0)  # 0: the filter picks the minimal bits, lossless
+    dcpl.set_fletcher32()
+    space = h5s.create_simple((0, 5), (h5s.UNLIMITED, 5))
+    tid = h5t.py_create(np.dtype(dtype))
+    h5py.Dataset(h5d.create(f.id, b"points", tid, space, dcpl=dcpl))
 
 
 def _fsync_dir(path: Path):
@@ -377,6 +371,18 @@ def validate_block_rows(block_rows, n_points: int, where: str) -> np.ndarray:
     return b
 
 
+def read_rows(ds, start: int | None, stop: int | None, where) -> np.ndarray:
+    """``ds[start:stop]`` (None, None: everything), or a DatasetError naming the file
+    ``where``, the dataset and the rows when HDF5 cannot deliver them: a Fletcher-32
+    checksum mismatch or a chunk that no longer decompresses (a damaged copy)."""
+    try:
+        return ds[start:stop]
+    except (OSError, ValueError, KeyError) as exc:
+        rows = "all rows" if start is None and stop is None else f"rows [{start}, {stop})"
+        raise DatasetError(f"{where}: {ds.name} {rows} cannot be read ({exc}); the shard is "
+                           "damaged: restore it, or rebuild it (rerun the build)") from exc
+
+
 def read_sample_points(f, row: int) -> dict:
     """All points of sample ``row`` of an open shard, split into its four blocks.
 
@@ -386,15 +392,15 @@ def read_sample_points(f, row: int) -> dict:
         block name -> dict(points (n, 5) float32 [x, y, z, sdf_hand, sdf_obj] in the wrist
         frame, metres; hand_triangle (n,) int16; labels (n, 3) uint8 [coarse, fine, noise]).
     """
-    ranges = validate_block_rows(f["block_rows"][row:row + 1], len(f["points"]),
-                                 f.filename)[0]
+    ranges = validate_block_rows(read_rows(f["block_rows"], row, row + 1, f.filename),
+                                 len(f["points"]), f.filename)[0]
     q = float(f.attrs["point_quantum"])
     out = {}
     for k, name in enumerate(BLOCKS):
         s, e = int(ranges[k, 0]), int(ranges[k, 1])
-        out[name] = {"points": decode_points(f["points"][s:e], q),
-                     "hand_triangle": f["hand_triangle"][s:e],
-                     "labels": f["point_labels"][s:e]}
+        out[name] = {"points": decode_points(read_rows(f["points"], s, e, f.filename), q),
+                     "hand_triangle": read_rows(f["hand_triangle"], s, e, f.filename),
+                     "labels": read_rows(f["point_labels"], s, e, f.filename)}
     return out
 
 
