@@ -138,11 +138,111 @@ def _compute_stats(out: Path, m: Manifest, max_samples: int) -> dict:
         result["scale_setters"]["paper_scale_factor"] = paper
         result["scale_setters"]["ratio_to_paper"] = float(m.scale_factor / paper)
     result["annotations"] = _annotation_summary(cols, kept)
+    result["categories"] = _category_summary(cols, shard_files)
+    result["scale_histogram"] = _scale_histogram(cols, kept)
+    result["seconds_histogram"] = _seconds_histogram(cols)
     if m.id_list is not None:
         result["id_list"] = _list_agreement(m)
     if m.filter_chain:
         result["filter_chain"] = m.filter_chain
     return result
+
+
+#: ShapeNetCore.v2 synsets of the ObMan object classes (and the synthetic tree's mug).
+SHAPENET_SYNSETS = {"02876657": "bottle", "02880940": "bowl", "02946921": "can",
+                    "03593526": "jar", "03624134": "knife", "02992529": "cellphone",
+                    "02942699": "camera", "04074963": "remote", "03797390": "mug"}
+#: Bins of the per-sample histograms (1/r, seconds) in the statistics.
+HISTOGRAM_BINS = 40
+
+
+def object_category(model_id: str) -> str:
+    """The object category of a model id: ``shapenet/<synset>/<model>`` -> the synset (with
+    its class name when known: ``"02946921 can"``), ``ycb/<name>`` -> the YCB object, any
+    other id -> itself."""
+    parts = str(model_id).split("/")
+    if len(parts) == 3 and parts[0] == "shapenet":
+        name = SHAPENET_SYNSETS.get(parts[1])
+        return f"{parts[1]} {name}" if name else parts[1]
+    if len(parts) == 2 and parts[0] == "ycb":
+        return parts[1]
+    return str(model_id)
+
+
+def _category_summary(cols: dict, shard_files: dict) -> dict:
+    """Samples per object category and status (what ``stats --plot`` draws as kept ratios).
+
+    The categories come from the manifest's ``object_model_id`` column (every sample the
+    reader loaded, kept or rejected). A manifest written before that column existed names the
+    model of kept samples only, in the shards (``samples/object_model_id``); its rejected and
+    failed samples, and samples rejected before loading, are counted under ``not_recorded``
+    rather than guessed.
+
+    Returns
+    -------
+    dict
+        ``source`` ("manifest" or "shards, kept samples only"), ``by_category``
+        ({category: {"kept", "rejected", "failed"}}) and ``not_recorded`` (the same counts).
+    """
+    status = list(cols["status"])
+    models = cols.get("object_model_id")
+    source = "manifest"
+    if models is None:
+        source = "shards, kept samples only"
+        models = [None] * len(status)
+        rows: dict[int, list[tuple[int, int]]] = {}
+        for i, (st, sh, r) in enumerate(zip(status, cols["shard"], cols["row"], strict=True)):
+            if st == "kept":
+                rows.setdefault(sh, []).append((i, r))
+        for sh, items in rows.items():
+            with open_shard(shard_files[sh]) as f:
+                stored = read_rows(f["samples/object_model_id"], None, None, shard_files[sh])
+            for i, r in items:
+                models[i] = stored[r].decode()
+    by_category: dict[str, dict[str, int]] = {}
+    missing = dict.fromkeys(("kept", "rejected", "failed"), 0)
+    for st, model in zip(status, models, strict=True):
+        counts = missing if not model else by_category.setdefault(
+            object_category(model), dict.fromkeys(("kept", "rejected", "failed"), 0))
+        counts[st] += 1
+    return {"source": source, "by_category": dict(sorted(by_category.items())),
+            "not_recorded": missing}
+
+
+def _histogram(values, bins: int = HISTOGRAM_BINS, lo: float | None = None) -> dict:
+    v = np.asarray(values, float)
+    if not len(v):
+        return {"bin_edges": [], "counts": []}
+    a = float(v.min()) if lo is None else lo
+    b = float(v.max())
+    if b <= a:
+        a, b = a - max(abs(a), 1.0) * 0.01, b + max(abs(b), 1.0) * 0.01
+    counts, edges = np.histogram(v, bins=bins, range=(a, b))
+    return {"bin_edges": edges.tolist(), "counts": counts.tolist()}
+
+
+def _scale_histogram(cols: dict, kept: np.ndarray) -> dict:
+    """Histogram of the kept samples' per-sample scale ``1 / inside_radius`` (1/m); the
+    build's scale factor is its smallest value."""
+    r = [x for x, k in zip(cols.get("inside_radius") or [None] * len(kept), kept, strict=True)
+         if k and x]
+    h = _histogram(1.0 / np.asarray(r, float) if r else [])
+    h["samples"] = len(r)
+    return h
+
+
+def _seconds_histogram(cols: dict) -> dict:
+    """Build time per sample (manifest ``seconds``), one histogram per status on shared
+    bins from 0 s: ``bin_edges`` and ``counts`` {status: [...]}."""
+    secs = [(s, st) for s, st in zip(cols["seconds"], cols["status"], strict=True)
+            if s is not None]
+    if not secs:
+        return {"bin_edges": [], "counts": {}}
+    v = np.asarray([s for s, _ in secs], float)
+    edges = np.asarray(_histogram(v, lo=0.0)["bin_edges"])
+    counts = {st: np.histogram([s for s, t in secs if t == st], bins=edges)[0].tolist()
+              for st in ("kept", "rejected", "failed")}
+    return {"bin_edges": edges.tolist(), "counts": counts}
 
 
 #: A build's largest inside radius more than this many times its second largest is flagged:
@@ -264,7 +364,12 @@ def check_output(out_dir, manifest: Manifest | None = None) -> dict:
         if not path.exists():
             problems.append(f"{s.file}: missing")
             continue
-        if file_sha256(path) != s.sha256:
+        try:
+            digest = file_sha256(path)
+        except DatasetError as exc:  # a FIFO or device where the shard should be
+            problems.append(f"{s.file}: {exc}")
+            continue
+        if digest != s.sha256:
             problems.append(f"{s.file}: sha256 does not match the manifest")
             continue
         try:
@@ -311,32 +416,26 @@ def _read_every_chunk(f, where: str, rows: int = 1 << 16) -> None:
             read_rows(ds, start, min(start + rows, n), where)
 
 
-def plot_stats(stats: dict, path) -> None:
-    """Write a PNG with the SDF histograms and the per-sample scale distribution."""
-    from ._optional import require
+def plot_stats(stats: dict, path):
+    """Write a PNG of a build's statistics (needs matplotlib; headless).
 
-    require("matplotlib")
-    import matplotlib
+    Six panels (:func:`sdfprep.pictures.stats_picture`, ``docs/pictures.md``): the SDF
+    histograms, the outcomes (kept and each rejection reason), the filter funnel, the kept
+    ratio per object category, the per-sample ``1/r`` with the scale factor marked, and the
+    build time per sample.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    stats : dict
+        :func:`compute_stats`'s result.
+    path : path
+        The PNG written.
 
-    h = stats["sdf_histogram"]
-    edges = np.asarray(h["bin_edges_m"]) * 1e3
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    for name in ("sdf_hand", "sdf_obj"):
-        axes[0].stairs(h[name], edges, label=name)
-    axes[0].set_xlabel("signed distance (mm), negative inside; tails clipped to the end bins")
-    axes[0].set_ylabel(f"points ({h['from_samples']} samples)")
-    axes[0].legend()
-    counts = stats["counts"]
-    labels = ["kept"] + list(stats["reasons"])
-    values = [counts["kept"]] + list(stats["reasons"].values())
-    axes[1].barh(labels, values)
-    axes[1].set_xlabel("samples")
-    sf = stats.get("scale", {}).get("scale_factor")
-    fig.suptitle(f"{stats['dataset']} {stats['split']}: scale factor "
-                 f"{sf:.4f}" if sf else f"{stats['dataset']} {stats['split']}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    Returns
+    -------
+    sdfprep.pictures.Picture
+        The file, its size and each panel's pixel box and data count.
+    """
+    from .pictures import stats_picture
+
+    return stats_picture(stats, path)

@@ -119,23 +119,25 @@ def test_dask_worker_killed_once_is_retried(cluster, toy_reference, tmp_path):
     assert content_hashes(out) == toy_reference
 
 
-def test_dask_worker_always_killed_shard_recorded_failed(cluster, toy_reference, tmp_path):
+def test_dask_worker_always_killed_only_the_culprit_fails(cluster, toy_reference, tmp_path):
+    """A sample that kills every Dask worker that builds it: after the first loss the shard
+    is retried sample by sample, so only the culprit fails, with the signal named."""
     ids = ToyReader(n=N).sample_ids()
     out = tmp_path / "out"
     report = run_build(killing_reader(kill_id=ids[4]), CFG, out,  # shard 2 = ids[4:6]
                        scheduler=cluster.scheduler_address, retries=1)
     status = assert_accounted(out, ids)
-    for sid in ids[4:6]:
-        st, why = status[sid]
-        assert st == "failed" and "Dask worker lost" in why and "attempt(s)" in why, why
-    assert all(status[s][0] != "failed" for s in ids[:4] + ids[6:])
-    assert report.failed == 2
+    st, why = status[ids[4]]
+    assert st == "failed" and "killed by SIGKILL (9)" in why, why
+    assert all(status[s][0] != "failed" for s in ids[:4] + ids[5:])
+    assert report.failed == 1
     # the other shards were built once and are the reference ones
     got = content_hashes(out)
-    assert "shard-00002.h5" not in got
-    assert got == {k: v for k, v in toy_reference.items() if k != "shard-00002.h5"}
+    assert got == {k: v for k, v in toy_reference.items() if k != "shard-00002.h5"} | {
+        "shard-00002.h5": got["shard-00002.h5"]}
     # rerun once the cause is gone: only that shard is built
-    report = run_build(ToyReader(n=N), CFG, out, scheduler=cluster.scheduler_address)
+    report = run_build(ToyReader(n=N), CFG, out, scheduler=cluster.scheduler_address,
+                       retry_failed=True)
     assert report.shards_built == 1 and report.shards_reused == 3 and report.failed == 0
     assert_accounted(out, ids)
     assert content_hashes(out) == toy_reference

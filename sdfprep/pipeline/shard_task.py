@@ -213,7 +213,11 @@ def valid_record(layout: BuildLayout, index: int, ids: list[str], chash: str,
         log.warning("shard %s has %d bytes, its record says %d; rebuilding it", h5, size,
                     rec.bytes)
         return None
-    if verify and file_sha256(h5) != rec.sha256:
-        log.warning("shard %s does not match its recorded hash; rebuilding it", h5)
+    try:
+        if verify and file_sha256(h5) != rec.sha256:
+            log.warning("shard %s does not match its recorded hash; rebuilding it", h5)
+            return None
+    except DatasetError as exc:  # not a regular file
+        log.warning("%s; rebuilding the shard", exc)
         return None
     return rec

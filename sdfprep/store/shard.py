@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +63,23 @@ POINT_CHUNK_ROWS = 500
 MICROMETRE = 1e-6
 
 
+def regular_file(path, what: str = "shard") -> None:
+    """Refuse anything but a regular file (a FIFO would block every reader forever, a
+    device would never end) before it is opened; DatasetError naming ``path``."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: {what} file not found") from None
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot stat the {what} file ({exc})") from exc
+    if not stat.S_ISREG(st.st_mode):
+        raise DatasetError(f"{path}: not a regular file (a FIFO, device or directory where a "
+                           f"{what} file should be); refusing to read it")
+
+
 def file_sha256(path: str | os.PathLike, block: int = 1 << 22) -> str:
+    """sha256 of a regular file (anything else is a DatasetError, see :func:`regular_file`)."""
+    regular_file(path, "file")
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while True:
@@ -283,6 +300,7 @@ def open_shard(path, mode: str = "r", locking: bool | None = None):
     """Open a shard with h5py and check it is an sdfprep shard of a known format version."""
     h5py = require("h5py")
     kw = {} if locking is None else {"locking": locking}
+    regular_file(path)
     try:
         f = h5py.File(path, mode, **kw)
     except (OSError, ValueError) as exc:

@@ -86,3 +86,31 @@ def test_check_reports_a_damaged_copy_even_when_hashes_were_updated(small_build,
     assert Manifest.load(build).shards[0].sha256 == file_sha256(BuildLayout(build).shard_path(0))
     report = check_output(build)
     assert not report["ok"] and any("images" in p for p in report["problems"]), report
+
+
+def test_a_fifo_named_as_a_shard_is_refused_not_waited_on(small_build, tmp_path):
+    """Finding 8: a FIFO where a shard should be made `stats` hang forever."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    copy = tmp_path / "build"
+    shutil.copytree(small_build, copy)
+    shard = BuildLayout(copy).shard_path(0)
+    shard.unlink()
+    os.mkfifo(shard)
+    code = textwrap.dedent(f"""
+        from sdfprep.errors import DatasetError
+        from sdfprep.stats import check_output, compute_stats
+        try:
+            compute_stats({str(copy)!r})
+        except DatasetError as exc:
+            assert "not a regular file" in str(exc), exc
+        else:
+            raise SystemExit("stats read a FIFO")
+        report = check_output({str(copy)!r})
+        assert not report["ok"] and "not a regular file" in report["problems"][0], report
+    """)
+    # in a subprocess with a timeout: the bug is a hang
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
