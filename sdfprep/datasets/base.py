@@ -132,3 +132,21 @@ class SampleReader(Protocol):
 
     def describe(self) -> dict:
         """Paths and options, written to ``build.json`` (not hashed)."""
+
+
+def check_hand_options(config, name: str) -> None:
+    """Validate a reader config's ``wrist_cap`` and ``hand_labels`` (every reader has both:
+    how the MANO hand is closed and labelled), in a frozen dataclass's ``__post_init__``."""
+    import os
+
+    from ..errors import ConfigError
+    from ..mano import WRIST_CAPS
+
+    if config.wrist_cap not in WRIST_CAPS:
+        raise ConfigError(f"{name}.wrist_cap must be one of {WRIST_CAPS}, got "
+                          f"{config.wrist_cap!r}")
+    labels = config.hand_labels
+    if labels is not None:
+        if not isinstance(labels, (str, os.PathLike)) or not os.fspath(labels):
+            raise ConfigError(f"{name}.hand_labels must be a non-empty path, got {labels!r}")
+        object.__setattr__(config, "hand_labels", os.fspath(labels))

@@ -115,7 +115,7 @@ class ObManConfig:
             object.__setattr__(self, name, value)
         if self.split not in SPLITS:
             raise ConfigError(f"ObManConfig.split must be one of {SPLITS}, got {self.split!r}")
-        from .dexycb.config import check_hand_options
+        from .base import check_hand_options
 
         check_hand_options(self, "ObManConfig")
 

@@ -29,18 +29,6 @@ def _as_path_str(value, name) -> str:
     raise ConfigError(f"DexYCBConfig.{name} must be a non-empty path, got {value!r}")
 
 
-def check_hand_options(config, name: str) -> None:
-    """Validate a reader config's ``wrist_cap`` and ``hand_labels`` (shared by the readers)."""
-    from ...mano import WRIST_CAPS
-
-    if config.wrist_cap not in WRIST_CAPS:
-        raise ConfigError(f"{name}.wrist_cap must be one of {WRIST_CAPS}, got "
-                          f"{config.wrist_cap!r}")
-    if config.hand_labels is not None:
-        object.__setattr__(config, "hand_labels", _as_path_str(config.hand_labels,
-                                                                "hand_labels"))
-
-
 @dataclass(frozen=True)
 class DexYCBConfig:
     """Options of a :class:`DexYCBReader`.
@@ -84,6 +72,8 @@ class DexYCBConfig:
     hand_labels: str | None = None
 
     def __post_init__(self):
+        from ..base import check_hand_options
+
         check_hand_options(self, "DexYCBConfig")
         object.__setattr__(self, "dexycb_root", _as_path_str(self.dexycb_root, "dexycb_root"))
         object.__setattr__(self, "mano_root", _as_path_str(self.mano_root, "mano_root"))
