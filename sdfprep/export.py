@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 OBMAN_CAM_EXTR = np.diag([1.0, -1.0, -1.0])
 #: First triangle of the wrist cap in sdfprep's closed MANO mesh (the reference's seal rows).
 SEAL_FIRST_TRIANGLE = 1538
-FORMATS = ("alignsdf", "gsdf-lmdb")
+FORMATS = ("alignsdf", "gsdf-lmdb", "gsdf")
 #: Rows of one sample in gSDF/AlignSDF's SDF LMDB values (zero-padded).
 LMDB_ROWS = 20000
 
@@ -374,8 +374,9 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
 def export(out_dir, to_dir, format: str = "alignsdf", *, overwrite: bool = False,
            scale_from=None, **kwargs) -> dict:
     """Export a build: ``format`` = ``"alignsdf"`` (:func:`export_alignsdf`) or
-    ``"gsdf-lmdb"`` (:func:`export_gsdf_lmdb`, needs ``lmdb``). A non-empty ``to_dir`` is
-    refused (ConfigError) unless ``overwrite``.
+    ``"gsdf-lmdb"`` (:func:`export_gsdf_lmdb`, needs ``lmdb``) or ``"gsdf"``
+    (:func:`sdfprep.export_gsdf.export_gsdf`: gSDF's own dataset folder, annotation file
+    included). A non-empty ``to_dir`` is refused (ConfigError) unless ``overwrite``.
 
     Also writes ``TO/sdfprep_scale_factor.json``: the dataset scale factor to train or
     evaluate this export with (the value for the reference's ``SdfScaleFactor``): this
@@ -390,6 +391,10 @@ def export(out_dir, to_dir, format: str = "alignsdf", *, overwrite: bool = False
     factor = scale_factor_of(source) if Path(source).is_dir() else None
     if format == "alignsdf":
         result = export_alignsdf(out_dir, to_dir, overwrite=overwrite, **kwargs)
+    elif format == "gsdf":
+        from .export_gsdf import export_gsdf
+
+        result = export_gsdf(out_dir, to_dir, overwrite=overwrite, **kwargs)
     else:
         result = export_gsdf_lmdb(out_dir, to_dir, overwrite=overwrite, **kwargs)
     if factor is not None:
