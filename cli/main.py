@@ -20,6 +20,8 @@ from sdfprep.pipeline.config import BuildConfig
 from sdfprep.tolerances import CONTACT_THRESHOLD_M
 
 from .eval_cmds import evaluate_cmd
+from .show_cmds import show_cmd
+from .train_cmds import train as train_cmd
 
 #: Option defaults come from the config dataclass (one place).
 _BUILD_DEFAULTS = BuildConfig()
@@ -71,6 +73,11 @@ def demo(out_dir: str, samples: int, workers: int, seed: int) -> None:
     click.echo(f"synthetic ObMan tree (real layout): {result['data']}")
     click.echo(f"build-obman output:                 {result['build']}")
     _print_stats(result["stats"])
+    if result.get("card"):
+        click.echo(f"sample card:                        {result['card']}")
+        click.echo(f"statistics plot:                    {result['stats_plot']}")
+    else:
+        click.echo(f"pictures skipped: {result.get('pictures_skipped')}")
     click.echo("next: sdfprep stats " + result["build"] + " --check;  shard schema: docs/format.md")
     if not result["stats"]["check"]["ok"] or result["report"].failed:
         raise _CheckFailed(len(result["stats"]["check"]["problems"]) + result["report"].failed)
@@ -80,7 +87,12 @@ def demo(out_dir: str, samples: int, workers: int, seed: int) -> None:
 @click.argument("mesh_file", type=click.Path(exists=True, dir_okay=False))
 @click.option("--no-double-sided", is_flag=True, help="Skip the double-sided test.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
-def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool) -> None:
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Also write a PNG of the mesh from five views with its open and "
+                   "non-manifold edges, twin triangles and double-sided bad triangles "
+                   "(needs matplotlib; docs/pictures.md).")
+def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool,
+                 plot: str | None) -> None:
     """Topology, twin faces, sign method and double-sided verdict of one mesh file."""
     from sdfprep.geometry.report import mesh_report
     from sdfprep.io_mesh import load_mesh_file
@@ -98,9 +110,15 @@ def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool) -> None:
         v, f = load_mesh_file(mesh_file)
         report = {"file": name, **mesh_report(v, f, double_sided=not no_double_sided,
                                                name=name)}
+        if plot:
+            from sdfprep.pictures import mesh_picture
+
+            mesh_picture(v, f, plot, double_sided=not no_double_sided, name=name)
     except SdfprepError as exc:  # printed by main(): the message names the file as given
         exc.args = (shown(str(exc)),)
         raise
+    if plot:  # on stderr: --json keeps stdout pure JSON
+        click.echo(f"wrote {shown(plot)}", err=True)
     if as_json:
         click.echo(json.dumps(report, indent=2))
         return
@@ -492,13 +510,17 @@ def _print_stats(s: dict) -> None:
 
 @cli.command("export")
 @click.argument("out_dir", type=click.Path(exists=True, file_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["alignsdf", "gsdf-lmdb"]),
+@click.option("--format", "fmt", type=click.Choice(["alignsdf", "gsdf-lmdb", "gsdf"]),
               default="alignsdf", show_default=True,
               help="alignsdf: sdf_hand/, sdf_obj/, norm/, meta/, rgb/ and split JSON (also what "
-                   "Grasping Field reads); gsdf-lmdb: gSDF's LMDB packing (needs lmdb).")
+                   "Grasping Field reads); gsdf-lmdb: gSDF's LMDB packing (needs lmdb); gsdf: "
+                   "gSDF's datasets/<dataset>/ folder as its loaders open it (annotation "
+                   "file, split file, SDF files and LMDBs, images; needs lmdb).")
 @click.option("--to", "to_dir", type=click.Path(file_okay=False), required=True,
-              help="The reference's data/<dataset>/<split> folder.")
-@click.option("--no-images", is_flag=True, help="Do not write rgb/<id>.jpg (alignsdf).")
+              help="The reference's data/<dataset>/<split> folder (gsdf: gSDF's "
+                   "datasets/<dataset> folder).")
+@click.option("--no-images", is_flag=True,
+              help="Do not write rgb/<id>.jpg (alignsdf) or the images (gsdf).")
 @click.option("--limit", type=int, default=None, help="Only the first N kept samples.")
 @click.option("--overwrite", is_flag=True,
               help="Write into a non-empty --to (files of the same names are replaced, others "
@@ -512,12 +534,15 @@ def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from) ->
     from sdfprep.export import export
 
     kw = {"limit": limit, "overwrite": overwrite, "scale_from": scale_from}
-    if fmt == "alignsdf":
+    if fmt in ("alignsdf", "gsdf"):
         kw["images"] = not no_images
     r = export(out_dir, to_dir, format=fmt, **kw)
     click.echo(f"exported {r['samples']} samples ({r['dataset']} {r['split']}) to {r['to_dir']}")
     if r.get("scale_factor"):
         click.echo(f"  scale factor {r['scale_factor']:.6f} (sdfprep_scale_factor.json)")
+    if r.get("gsdf_split"):
+        click.echo(f"  gSDF split {r['gsdf_split']!r} (trainset_3d_split / testset_split), "
+                   f"annotation {r['annotation']}")
 
 
 @cli.group()
@@ -539,6 +564,8 @@ def mano_convert(src: str, dst: str, side: str | None) -> None:
 
 
 cli.add_command(evaluate_cmd)
+cli.add_command(show_cmd)
+cli.add_command(train_cmd)
 
 
 def main(argv: list[str] | None = None) -> int:

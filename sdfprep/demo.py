@@ -53,13 +53,18 @@ def build_synthetic_obman(root: str | os.PathLike, n_samples: int, config: Build
 
 
 def run_demo(out_dir: str | os.PathLike, n_samples: int = 24, workers: int = 2, seed: int = 0,
-             progress=None, config: BuildConfig | None = None) -> dict:
+             progress=None, config: BuildConfig | None = None, pictures: bool = True) -> dict:
     """Write a synthetic ObMan tree, build it, and return the build's statistics.
+
+    With ``pictures``, also draw the first kept sample's card (``out_dir/card.png``,
+    :func:`sdfprep.pictures.sample_card`) and the statistics (``out_dir/stats.png``,
+    :func:`sdfprep.stats.plot_stats`); without matplotlib they are skipped (logged).
 
     Returns
     -------
     dict
-        ``{"data": path, "build": path, "report": BuildReport, "stats": dict}``.
+        ``{"data": path, "build": path, "report": BuildReport, "stats": dict, "card": path
+        or None, "stats_plot": path or None, "pictures_skipped": why or None}``.
     """
     out = Path(out_dir)
     data = out / "data"
@@ -68,4 +73,27 @@ def run_demo(out_dir: str | os.PathLike, n_samples: int = 24, workers: int = 2, 
         workers=workers, build_name="build", progress=progress, overwrite=True)
     stats = compute_stats(out / "build", check=True)
     log.info("demo: data in %s, build in %s", data, out / "build")
-    return {"data": str(data), "build": str(out / "build"), "report": report, "stats": stats}
+    result = {"data": str(data), "build": str(out / "build"), "report": report, "stats": stats,
+              "card": None, "stats_plot": None, "pictures_skipped": None}
+    if pictures:
+        result.update(_demo_pictures(out, stats))
+    return result
+
+
+def _demo_pictures(out: Path, stats: dict) -> dict:
+    """The first kept sample's card and the statistics plot of the demo build."""
+    from .errors import MissingDependencyError
+    from .pictures import sample_card
+    from .stats import plot_stats
+    from .store import Manifest
+
+    kept = Manifest.load(out / "build").kept()
+    if not kept:
+        return {"pictures_skipped": "the demo build kept no sample"}
+    try:
+        card = sample_card(out / "build", kept[0][0], out / "card.png")
+        plot = plot_stats(stats, out / "stats.png")
+    except MissingDependencyError as exc:
+        log.warning("demo pictures skipped: %s", exc)
+        return {"pictures_skipped": str(exc)}
+    return {"card": str(card.path), "stats_plot": str(plot.path)}

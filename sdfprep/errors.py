@@ -42,6 +42,10 @@ class DatasetError(SdfprepError):
     """A dataset file is missing or does not have the layout the reader expects."""
 
 
+class TrainingError(SdfprepError):
+    """Training cannot go on: a non-finite loss, an unreadable or foreign checkpoint."""
+
+
 @contextmanager
 def error_context(context: str) -> Iterator[None]:
     """Name what was being read in any :class:`SdfprepError` raised inside.

@@ -42,7 +42,7 @@ MANIFEST_COLUMNS = ("id", "status", "reason", "shard", "row")
 #: Further per-sample manifest columns (None where a sample has no value).
 MANIFEST_EXTRA_COLUMNS = ("inside_radius", "mesh_radius", "seconds", "twins_object",
                           "inside_fraction", "wrist_discrepancy", "mano_fit_error", "flag",
-                          "warnings")
+                          "warnings", "object_model_id")
 
 SCALE_DEFINITION = ("1 / max over kept samples of the largest distance from the wrist "
                     "(MANO joint 0) of a sampled point with sdf_hand < 0 or sdf_obj < 0")
@@ -134,6 +134,10 @@ class SampleEntry:
     warnings : list of str or None
         The reader's first-run insurance notes (``"<key>: <what>"``), e.g. ObMan's
         ``object_scale_mismatch``.
+    object_model_id : str or None
+        The object model of every sample the reader loaded, kept or not (ObMan
+        ``shapenet/<synset>/<model>``, DexYCB ``ycb/<name>``); None for a sample rejected
+        before loading (DexYCB's prefilter) or that failed to load.
     """
 
     id: str
@@ -151,6 +155,7 @@ class SampleEntry:
     mano_fit_error: float | None = None
     flag: str = ""
     warnings: list | None = None
+    object_model_id: str | None = None
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
