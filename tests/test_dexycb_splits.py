@@ -203,3 +203,75 @@ def test_counting_rules_use_subject_and_sequence():
                 for c in d.serial_ind for f in range(frames(n, q))]
         assert keys == want
         assert ds.split_size(d, frames) == len(want)
+
+
+def test_split_definition_and_refs_carry_every_field():
+    d = ds.split_definition(" S3 ", "Val")
+    assert (d.setup, d.subset) == ("s3", "val")
+    idx = _hand_index()
+    a = ("subjA", "seqA", "right", "calA", (1, 2), 1, 3)
+    b = ("subjB", "seqB", "left", "calB", (5,), 0, 2)
+    want = [(0, "c0", 0, a), (1, "c0", 1, a), (2, "c0", 2, a), (3, "c1", 0, a),
+            (4, "c1", 1, a), (5, "c1", 2, a), (6, "c0", 0, b), (7, "c0", 1, b)]
+    for r, (i, serial, frame, (subj, seq, side, calib, ycb, grasp, nf)) in zip(
+            idx.refs(), want, strict=True):
+        assert (r.index, r.subject, r.sequence, r.serial, r.frame, r.mano_side, r.mano_calib,
+                r.ycb_ids, r.ycb_grasp_ind, r.num_frames) == (
+            i, subj, seq, serial, frame, side, calib, ycb, grasp, nf)
+        assert idx.ref(i) == r
+
+
+def test_yaml_bounds_are_exact(tmp_path, monkeypatch):
+    """Each bound of load_yaml admits a file exactly at it and refuses one past it."""
+    def load(text):
+        p = tmp_path / "f.yml"
+        p.write_text(text)
+        return ds.load_yaml(p)
+
+    def refused(text):
+        with pytest.raises(DatasetError):
+            load(text)
+
+    n = ds.YAML_MAX_ALIASES
+    assert load("a: &x 1\nb: [" + ", ".join(["*x"] * n) + "]\n")["b"] == [1] * n
+    refused("a: &x 1\nb: [" + ", ".join(["*x"] * (n + 1)) + "]\n")
+    c = ds.YAML_MAX_SCALAR_CHARS
+    assert load("k: " + "x" * c + "\n")["k"] == "x" * c
+    refused("k: " + "x" * (c + 1) + "\n")
+    # nodes, aliases followed: mapping 1, x 1, [1, 2] 3, y 1, *a 3 (the anchored list) = 9
+    doc = "x: &a [1, 2]\ny: *a\n"
+    monkeypatch.setattr(ds, "YAML_MAX_NODES", 9)
+    assert load(doc) == {"x": [1, 2], "y": [1, 2]}
+    monkeypatch.setattr(ds, "YAML_MAX_NODES", 8)
+    refused(doc)
+    # an alias of a collection still open (recursive) counts 1: [ 1, 1, *a 1 ] = 3
+    monkeypatch.setattr(ds, "YAML_MAX_NODES", 3)
+    rec = load("&a [1, *a]\n")
+    assert rec[0] == 1 and rec[1] is rec
+    monkeypatch.setattr(ds, "YAML_MAX_NODES", 2)
+    refused("&a [1, *a]\n")
+    monkeypatch.setattr(ds, "YAML_MAX_NODES", 100_000)
+    # bytes: read at most one byte past the bound, so a huge file is never read whole
+    monkeypatch.setattr(ds, "YAML_MAX_BYTES", 20)
+    assert load("k: " + "x" * 16 + "\n") == {"k": "x" * 16}  # 20 bytes
+    refused("k: " + "x" * 17 + "\n")
+    sizes = []
+    real_open = open
+
+    class Recording:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def read(self, size=-1):
+            sizes.append(size)
+            return self.fh.read(size)
+
+    monkeypatch.setattr(ds, "open", lambda *a, **k: Recording(real_open(*a, **k)), raising=False)
+    refused("k: " + "x" * 100 + "\n")
+    assert sizes == [21]

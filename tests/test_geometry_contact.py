@@ -80,6 +80,15 @@ def test_contains_point_box_and_solid():
     assert not contains_point(v, f, [-0.06, 0.0, 0.0])
     bv, bf = fx.box((0.1, 0.1, 0.1))
     assert contains_point(bv, bf, [0.0499, -0.0499, 0.0499])  # just inside a corner
+    # a soup is never said to contain a point outside its box: two stacked unit squares 1 mm
+    # apart have a winding number of ~ +-1 just below and just above the pair
+    sq = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)
+    sv = np.vstack([sq, sq + [0.0, 0.0, 0.001]])
+    sf = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    for z in (-1e-4, 0.0011):
+        assert not contains_point(sv, sf, [0.5, 0.5, z]), z
+        # the box is per axis: lifted to z = 5, the pair's box starts above its x and y minima
+        assert not contains_point(sv + [0.0, 0.0, 5.0], sf, [0.5, 0.5, 5.0 + z]), z
 
 
 def test_object_inside_hand_is_contact_with_its_depth():
@@ -96,8 +105,23 @@ def test_object_inside_hand_is_contact_with_its_depth():
     assert d["intersecting"] is True and d["object_penetration_depth"] == r.object_penetration_depth
     crossing = contact_measures(*fx.box((0.1, 0.1, 0.1)),
                                 *fx.box((0.04, 0.04, 0.04), centre=(0.06, 0.0, 0.0)))
-    assert crossing.surfaces_intersect and not crossing.object_in_hand
+    assert crossing.surfaces_intersect
+    # containment is not tested when the surfaces cross: False, not unknown
+    assert crossing.object_in_hand is False and crossing.hand_in_object is False
     # surfaces cross: the small box's near corners are 1 cm inside the big one; no corner
     # of the big box is inside the small one
     assert crossing.object_penetration_depth == pytest.approx(0.01, abs=1e-9)
     assert crossing.penetration_depth == 0.0
+
+
+def test_soup_does_not_contain_a_mesh_outside_its_box():
+    """Two stacked unit squares 1 mm apart (winding number ~1 just below them) and a small
+    closed box 0.1 mm below them: no containment either way round, whatever the soup is."""
+    sq = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)
+    sv = np.vstack([sq, sq + [0.0, 0.0, 0.001]])
+    sf = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    bv, bf = fx.box((1e-5, 1e-5, 1e-5), centre=(0.5, 0.5, -1e-4))
+    for r in (contact_measures(bv, bf, sv, sf), contact_measures(sv, sf, bv, bf)):
+        assert not r.surfaces_intersect and not r.intersecting
+        assert r.hand_in_object is False and r.object_in_hand is False
+        assert r.mesh_distance == pytest.approx(1e-4 - 5e-6, abs=1e-9)

@@ -145,3 +145,23 @@ def test_fast_traversal_matches_robust(mesh):
     assert bad == bad_r
     assert abs(obs - obs_r) <= 1e-5 * obs_r + 2
     assert abs(wrong - wrong_r) <= 1e-5 * obs_r + 2
+
+
+def test_verdict_rule_and_config_bounds():
+    """Rejected when EITHER ratio is above its bound (strictly); a mesh nobody sees is not
+    usable; the configuration's bounds are inclusive (issue 17: survivors of mutation)."""
+    from sdfprep.geometry.double_sided import _verdict
+
+    cfg = DoubleSidedConfig(max_wrong_obs_ratio=0.1, max_bad_tri_ratio=0.2)
+    assert not _verdict(100, 10, 20, 100, cfg, "h").rejected  # both at their bounds
+    assert _verdict(100, 11, 0, 100, cfg, "h").rejected  # wrong observations alone
+    assert _verdict(100, 0, 21, 100, cfg, "h").rejected  # bad triangles alone
+    r = _verdict(0, 0, 0, 10, cfg, "h")
+    assert r.wrong_obs_ratio == 1.0 and r.rejected and r.mesh_hash == "h"
+    for ok in (dict(views=1), dict(resolution=2), dict(max_wrong_obs_ratio=0.0),
+               dict(max_wrong_obs_ratio=1.0), dict(max_bad_tri_ratio=0.0)):
+        DoubleSidedConfig(**ok)
+    for bad in (dict(views=0), dict(resolution=1), dict(max_bad_tri_ratio=1.01),
+                dict(max_wrong_obs_ratio=-0.01)):
+        with pytest.raises(ConfigError):
+            DoubleSidedConfig(**bad)
