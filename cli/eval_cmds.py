@@ -146,3 +146,53 @@ def evaluate_cmd(meshes_dir, build_dir, gt_dir, obman_root, shapenet_root, dexyc
     for note in result["notes"]:
         click.echo(f"  note: {note}")
     click.echo(f"  wrote {out}")
+
+
+@click.command("reconstruct")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False))
+@click.option("--build", "build_dir", required=True,
+              type=click.Path(exists=True, file_okay=False),
+              help="The build to reconstruct (a test split); its stored wrist places the "
+                   "meshes in the camera frame.")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Folder for <id>_hand.<fmt>, <id>_obj.<fmt> and <id>_pred.json.")
+@click.option("--resolution", type=click.IntRange(3, 1024), default=128, show_default=True,
+              help="Marching-cubes grid points per axis.")
+@click.option("--bound", type=float, default=1.0, show_default=True,
+              help="Half-width of the grid cube in network units (the build's inside points "
+                   "lie within 0.5).")
+@click.option("--format", "fmt", type=click.Choice(["ply", "obj"]), default="ply",
+              show_default=True)
+@click.option("--limit", type=int, default=None, help="Only the first N kept samples.")
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
+@click.option("--checkpoint", default="latest", show_default=True,
+              help="latest, an epoch number, or a checkpoint file.")
+def reconstruct_cmd(run_dir, build_dir, out_dir, resolution, bound, fmt, limit, device,
+                    checkpoint) -> None:
+    """Meshes of a trained run's hand and object SDFs on every kept sample of a build."""
+    from sdfprep.train.reconstruct import reconstruct_run
+
+    bar = None
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="reconstruct", unit="sample", file=sys.stderr, leave=False)
+    except ImportError:  # tqdm is a dependency; a bare environment still works
+        pass
+
+    def progress(done, total):
+        if bar is not None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+    try:
+        r = reconstruct_run(run_dir, build_dir, out_dir, resolution=resolution, bound=bound,
+                            fmt=fmt, limit=limit, device=device, checkpoint=checkpoint,
+                            progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    click.echo(f"reconstructed {r['samples']} samples: {r['hand_meshes']} hand and "
+               f"{r['object_meshes']} object meshes in {r['out_dir']} (scale factor "
+               f"{r['scale_factor']:.4f}); next: sdfprep evaluate {r['out_dir']} --build "
+               f"{build_dir}")

@@ -19,7 +19,7 @@ from sdfprep.errors import SdfprepError
 from sdfprep.pipeline.config import BuildConfig
 from sdfprep.tolerances import CONTACT_THRESHOLD_M
 
-from .eval_cmds import evaluate_cmd
+from .eval_cmds import evaluate_cmd, reconstruct_cmd
 from .show_cmds import show_cmd
 from .train_cmds import train as train_cmd
 
@@ -564,6 +564,7 @@ def mano_convert(src: str, dst: str, side: str | None) -> None:
 
 
 cli.add_command(evaluate_cmd)
+cli.add_command(reconstruct_cmd)
 cli.add_command(show_cmd)
 cli.add_command(train_cmd)
 

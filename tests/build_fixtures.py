@@ -22,13 +22,20 @@ def small_build(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def obman_train_build(tmp_path_factory):
+def obman_train_data(tmp_path_factory):
     """A synthetic ObMan build with images and 8 kept samples (11 generated, 3 double-sided
-    objects rejected), for the training tests: ``(build_dir, mano_root)``. Read-only."""
+    objects rejected), for the training tests: ``(build_dir, SyntheticObMan)``. Read-only."""
     from sdfprep.demo import build_synthetic_obman
 
     syn, out, report = build_synthetic_obman(
         tmp_path_factory.mktemp("obman_train"), 11,
         BuildConfig(shard_size=4, double_sided=DoubleSidedConfig(views=20, resolution=100)))
     assert report.kept == 8, report
+    return out, syn
+
+
+@pytest.fixture(scope="session")
+def obman_train_build(obman_train_data):
+    """``(build_dir, mano_root)`` of :func:`obman_train_data`."""
+    out, syn = obman_train_data
     return out, syn.mano_root

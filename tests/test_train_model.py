@@ -328,9 +328,10 @@ def test_config_defaults_are_the_papers():
 
 def test_config_files_and_validation(tmp_path):
     (tmp_path / "a.yaml").write_text("variant: c\nepochs: 3\ndecoder_dims: [64, 64, 300, 64]\n"
-                                     "decoder_latent_in: [3]\n")
+                                     "decoder_latent_in: [3]\npose_reg_weight: 5e-7\n")
     c = TrainConfig.from_dict(load_config_file(tmp_path / "a.yaml"))
     assert c.variant == "c" and c.decoder_dims == (64, 64, 300, 64)
+    assert c.pose_reg_weight == 5e-7  # PyYAML alone reads 5e-7 as a string
     (tmp_path / "b.json").write_text(json.dumps({"lr": 1e-3, "batch_size": 4}))
     assert TrainConfig.from_dict(load_config_file(tmp_path / "b.json")).lr == 1e-3
     (tmp_path / "c.json").write_text("[1, 2]")

@@ -126,6 +126,10 @@ class TrainConfig:
         The Dataset's far-point filter (2.0 normalised units).
     limit : int or None
         Train on the first ``limit`` kept samples only (manifest order).
+    resample : bool
+        New point windows and augmentation angles every epoch (the Dataset's draws of that
+        epoch); False reuses epoch 0's draws every epoch: a fixed set of points, for
+        over-fitting checks.
 
     Run
     ---
@@ -174,6 +178,7 @@ class TrainConfig:
     rotation_deg: float | None = None
     far_filter: float | None = 2.0
     limit: int | None = None
+    resample: bool = True
 
     seed: int = 0
     device: str = "cpu"
@@ -249,8 +254,9 @@ class TrainConfig:
         number("decoder_dropout", 0.0, hi=0.99)
         if not isinstance(self.decoder_weight_norm, bool):
             bad("decoder_weight_norm", "must be true or false")
-        if not isinstance(self.augment, bool):
-            bad("augment", "must be true or false")
+        for name in ("augment", "resample"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "must be true or false")
         number("depth_range_m", 0.0, strict=True)
         number("scale_factor", 0.0, strict=True, none_ok=True)
         for name in LOSS_NAMES:
@@ -324,6 +330,23 @@ class TrainConfig:
         return type(self).from_dict({**self.to_dict(), **changes})
 
 
+def _yaml_loader():
+    """PyYAML's SafeLoader, also reading ``5e-7`` and ``1e4`` as floats (YAML 1.2; YAML 1.1
+    wants a dot, ``5.0e-7``, and PyYAML reads ``5e-7`` as a string)."""
+    import re
+
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"""^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"""),
+        list("-+0123456789."))
+    return Loader
+
+
 def load_config_file(path) -> dict:
     """Settings from a JSON (``.json``) or YAML (``.yaml``, ``.yml``) file, as a dict.
 
@@ -347,7 +370,7 @@ def load_config_file(path) -> dict:
         import yaml
 
         try:
-            d = yaml.safe_load(text)
+            d = yaml.load(text, Loader=_yaml_loader())
         except yaml.YAMLError as exc:
             raise ConfigError(f"{p}: invalid YAML ({exc})") from None
     else:

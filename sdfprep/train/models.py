@@ -11,7 +11,7 @@ AlignSDF's ``80k_1e2d_mlp5.json``)::
         ──soft-argmax──> (u, v, depth) ──intrinsics, wrist──> t_o (wrist frame, metres)
                                                               (object branch, model g)
     hand SDF(x) = f_h(latent, [x, R_0^T x])        x_hc: the wrist's rotation removed
-    object SDF(x) = f_o(latent, [x, x - t_o])      x_oc: the object translation removed
+    object SDF(x) = f_o(latent, [x, x - t_o S/2])  x_oc: the object translation removed
 
 Query points ``x`` are in the Dataset's network units: wrist frame (origin at MANO joint 0,
 camera axes) times ``S / 2`` (``xyz_net = p_wrist * S / 2``); SDFs come out in the same
@@ -24,7 +24,9 @@ Where this differs from AlignSDF's code (also in docs/train.md): the hand decode
 first offset by the shaped rest wrist; the paper's Eq. 3 with the origin at the wrist gives
 ours); soft-argmax coordinates are voxel centres (``(i + 0.5) * stride - 0.5`` pixels, the
 code uses ``i * stride``); the ResNet-18 starts from random weights unless a weights file is
-given (the code loads ImageNet weights); images of another size are resized in the model.
+given (the code loads ImageNet weights); the decoders' output layer starts at zero bias and
+0.1x the default weights (predictions inside the loss clamp); images of another size are
+resized in the model.
 """
 
 from __future__ import annotations

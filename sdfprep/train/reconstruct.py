@@ -497,3 +497,75 @@ def read_prediction(directory, sample_id: str) -> dict:
         if d.get(name) is not None:
             out[name] = _checked_array(d[name], shape, name, where=f"{path}: ")
     return out
+
+
+def reconstruct_run(run_dir, build_dir, out_dir, *, resolution: int = 128, bound: float = 1.0,
+                    fmt: str = "ply", limit: int | None = None, sample_ids=None,
+                    device: str = "cpu", checkpoint: str = "latest", progress=None) -> dict:
+    """Meshes (and predicted joints / object translation) of a trained run on a build.
+
+    For every kept sample of ``build_dir`` (a test split): the run's model
+    (:func:`sdfprep.train.load_run`) encodes the sample's embedded image without
+    augmentation, both SDFs are evaluated on the grid and meshed
+    (:func:`reconstruct_meshes`), with the run's scale factor (its train build's) and the
+    build's stored ``wrist_cam`` mapping them back to camera-frame metres. Written per sample:
+    ``<id>_hand.<fmt>``, ``<id>_obj.<fmt>`` (what has a zero crossing) and ``<id>_pred.json``
+    (``joints_cam``: predicted joints, wrist frame plus the stored wrist;
+    ``object_translation_wrist``), which ``sdfprep evaluate`` reads.
+
+    Parameters
+    ----------
+    run_dir, build_dir, out_dir : path
+    resolution, bound : grid of :func:`reconstruct_meshes`
+    fmt : {"ply", "obj"}
+    limit : int, optional
+        Only the first ``limit`` kept samples.
+    sample_ids : sequence of str, optional
+        Only these samples (in the build's order).
+    device, checkpoint : see :func:`sdfprep.train.load_run`
+
+    Returns
+    -------
+    dict
+        ``samples`` (written), ``hand_meshes``, ``object_meshes`` (counts), ``out_dir``,
+        ``scale_factor``.
+    """
+    from .dataset import HandObjectSDFDataset
+    from .trainer import load_run
+
+    model, cfg = load_run(run_dir, device=device, checkpoint=checkpoint)
+    ds = HandObjectSDFDataset(build_dir, scale_factor=model.scale_factor, augment=False,
+                              image=True)
+    order = list(range(len(ds)))
+    if sample_ids is not None:
+        wanted = set(sample_ids)
+        order = [i for i in order if ds.sample_ids[i] in wanted]
+    if limit is not None:
+        order = order[:limit]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    hands = objs = 0
+    for done, i in enumerate(order, 1):
+        item = ds[i]
+        sid = item["sample_id"]
+        field = model.sdf_field(item)
+
+        def sdf_fn(points, field=field):
+            hand, obj = field(points)
+            return hand, (obj if obj is not None else np.ones_like(hand))
+
+        wrist = item["wrist_cam"].numpy().astype(np.float64)
+        rec = reconstruct_meshes(sdf_fn, scale_factor=model.scale_factor, wrist_cam=wrist,
+                                 resolution=resolution, bound=bound)
+        write_reconstruction(out, sid, rec, fmt)
+        hands += rec.hand is not None
+        objs += rec.obj is not None
+        t = field.object_translation_wrist
+        write_prediction(out, sid, joints_cam=field.joints_wrist[0].astype(np.float64) + wrist,
+                         object_translation_wrist=None if t is None else t[0])
+        if progress is not None:
+            progress(done, len(order))
+    log.info("reconstructed %d samples of %s into %s (%d hand, %d object meshes)",
+             len(order), build_dir, out, hands, objs)
+    return {"samples": len(order), "hand_meshes": hands, "object_meshes": objs,
+            "out_dir": str(out), "scale_factor": model.scale_factor}

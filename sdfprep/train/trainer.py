@@ -37,7 +37,7 @@ import numpy as np
 from .. import __version__
 from .._files import atomic_write, atomic_write_json, is_empty_dir
 from .._optional import require
-from ..errors import ConfigError, SdfprepError, TrainingError
+from ..errors import ConfigError, TrainingError
 from .config import TrainConfig
 from .losses import TERMS, alignsdf_losses
 
@@ -79,10 +79,12 @@ class TrainResult:
 
 class _EpochOrder(torch.utils.data.Sampler):
     """Yields ``(draw_epoch, index)``: a permutation of ``range(n)`` that is a pure function
-    of ``(seed, epoch)``; ``draw_epoch`` is the epoch (the Dataset's draws for it)."""
+    of ``(seed, epoch)``; ``draw_epoch`` (whose Dataset draws the item uses) is the epoch, or
+    0 every epoch when not ``resample``."""
 
-    def __init__(self, n: int, seed: int):
+    def __init__(self, n: int, seed: int, resample: bool = True):
         self.n, self.seed, self.epoch = int(n), int(seed), 0
+        self.resample = bool(resample)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -93,16 +95,24 @@ class _EpochOrder(torch.utils.data.Sampler):
 
     def __iter__(self):
         e = self.epoch
-        return ((e, int(i)) for i in self.order(e))
+        d = e if self.resample else 0
+        return ((d, int(i)) for i in self.order(e))
 
     def __len__(self) -> int:
         return self.n
 
 
 # ============================================================================ run directory
+def _source_key(build):
+    """The build directory (or shard files) as absolute path strings."""
+    if isinstance(build, (str, os.PathLike)):
+        return str(Path(os.fspath(build)).resolve())
+    return [str(Path(os.fspath(b)).resolve()) for b in build]
+
+
 def _run_meta(cfg: TrainConfig, build, dataset) -> dict:
     return {"format": RUN_FORMAT, "format_version": FORMAT_VERSION,
-            "sdfprep_version": __version__, "build": str(Path(os.fspath(build)).resolve()),
+            "sdfprep_version": __version__, "build": _source_key(build),
             "dataset": dataset.dataset_name, "samples": len(dataset),
             "identity_hash": cfg.identity_hash(), "config": cfg.to_dict()}
 
@@ -227,7 +237,7 @@ def _load_mano_for(cfg: TrainConfig):
     return load_mano(cfg.mano_root, side="right")
 
 
-def _adam(model, lr: float):
+def make_optimizer(model, lr: float):
     """Adam (the paper's optimiser); the fused kernel where torch has one (3x faster on the
     CPU, the same update up to rounding; a run keeps one kind, it is in its checkpoints)."""
     try:
@@ -257,8 +267,10 @@ def train(build, run_dir, config: TrainConfig | None = None, *, progress=None,
 
     Parameters
     ----------
-    build : path
-        An sdfprep build output directory (or what :class:`HandObjectSDFDataset` accepts).
+    build : path or sequence of paths
+        An sdfprep build output directory, or shard files (what
+        :class:`HandObjectSDFDataset` accepts; shard files need ``config.scale_factor``
+        unless their build's ``scale_factors.json`` is two levels up).
     run_dir : path
         The run directory (created). If it holds a run with the same build and the same
         identity hash (:meth:`TrainConfig.identity_hash`), training resumes from its
@@ -320,7 +332,7 @@ def train(build, run_dir, config: TrainConfig | None = None, *, progress=None,
         model.config = cfg
     else:
         model = _build_model(cfg, _load_mano_for(cfg), device)
-    optimizer = _adam(model, cfg.lr)
+    optimizer = make_optimizer(model, cfg.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=cfg.lr_interval,
                                                 gamma=cfg.lr_factor)
     history: list = []
@@ -345,14 +357,13 @@ def train(build, run_dir, config: TrainConfig | None = None, *, progress=None,
     atomic_write_json(run / "config.json", meta, indent=1, sort_keys=True)
 
     n = len(dataset) if cfg.limit is None else min(cfg.limit, len(dataset))
-    sampler = _EpochOrder(n, cfg.seed)
+    sampler = _EpochOrder(n, cfg.seed, cfg.resample)
     loader = torch.utils.data.DataLoader(
         dataset, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.workers,
         persistent_workers=cfg.workers > 0, pin_memory=device.type == "cuda",
         generator=torch.Generator().manual_seed(cfg.seed), drop_last=False)
     steps = len(loader)
     last = cfg.epochs if stop_after_epoch is None else min(cfg.epochs, stop_after_epoch)
-    epoch = start
     try:
         for epoch in range(start, last):
             entry = _run_epoch(model, optimizer, loader, sampler, cfg, epoch, steps, progress)
@@ -488,4 +499,4 @@ def load_run(run_dir, device: str = "cpu", checkpoint: str = "latest"):
     return model.to(dev).eval(), cfg
 
 
-__all__ = ["train", "load_run", "TrainResult", "plot_loss_curve", "SdfprepError"]
+__all__ = ["train", "load_run", "TrainResult", "plot_loss_curve", "make_optimizer"]
