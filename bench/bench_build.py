@@ -58,7 +58,9 @@ reader = Subset(DexYCBConfig({root!r}, {mano!r}, "s0", "train", ("right",), stri
 def run(workers, reader_code, out, shard, extra=""):
     code = CHILD.format(root=str(ROOT), reader_code=reader_code, out=str(out), workers=workers,
                         shard=shard, extra=extra)
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise SystemExit(f"the build subprocess failed ({res.returncode}):\n{res.stderr[-3000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -94,6 +96,10 @@ def main(argv=None):
             out = tmp / f"w{workers}"
             out.mkdir()
             shutil.copytree(cache, out / "cache")
+            # the warm build's marker: a directory holding the cache is an sdfprep build
+            from sdfprep.store import MARKER
+
+            shutil.copy(tmp / "warm" / MARKER, out / MARKER)
             # shards small enough that 2 workers share the work evenly
             results[workers] = run(workers, code, out, shard=max(1, args.samples // 8),
                                    extra=extra)
