@@ -31,6 +31,37 @@ except ImportError:  # pragma: no cover - Windows
 log = logging.getLogger(__name__)
 
 
+def read_bounded(path, limit: int, what: str, error=None) -> bytes:
+    """The bytes of a small untrusted file, read with bounded memory.
+
+    Refused before it is opened: a path that is not a regular file (a FIFO or device would
+    block or never end) and a file larger than ``limit`` bytes; the read itself is capped at
+    ``limit + 1`` bytes in case the file grows meanwhile. ``error`` (default
+    :class:`~sdfprep.errors.ConfigError`) is raised with a message naming ``path`` and
+    ``what`` ("id list", "face-label file").
+    """
+    import stat
+
+    if error is None:
+        from .errors import ConfigError as error
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{path}: {what} is not a regular file")
+        if st.st_size > limit:
+            raise error(f"{path}: {what} is {st.st_size} bytes, larger than {limit}; "
+                        "refusing to read it")
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} ({exc})") from exc
+    if len(data) > limit:
+        raise error(f"{path}: {what} is larger than {limit} bytes; refusing to read it")
+    return data
+
+
 def atomic_write(path, data: bytes, fsync: bool = True) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same directory, rename).
 

@@ -50,6 +50,20 @@ _LABELS = {
 FILTER_ORDER = tuple((r.value, r.label) for r in Rejection)
 
 
+def implausible_hand(dataset: str, wrist_discrepancy: float) -> str | None:
+    """The ``implausible_hand`` rule, shared by the build and the DexYCB dry run: why the
+    dataset's wrist joint is too far (metres) from the wrist of its own MANO hand
+    (``tolerances.WRIST_DISCREPANCY_MAX_M``; NaN is implausible too), or None when it is not
+    or the dataset has no limit."""
+    from .tolerances import WRIST_DISCREPANCY_MAX_M
+
+    limit = WRIST_DISCREPANCY_MAX_M.get(dataset)
+    if limit is None or wrist_discrepancy <= limit:
+        return None
+    return (f"the dataset's wrist joint is {wrist_discrepancy * 1e3:.2f} mm from the wrist of "
+            f"its MANO hand (> {limit * 1e3:.2f} mm)")
+
+
 def reason_key(reason: str) -> str:
     """The filter key of a reason string (``"no_contact: ..."`` -> ``"no_contact"``)."""
     return reason.split(":", 1)[0].strip() if reason else ""

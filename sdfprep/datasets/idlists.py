@@ -45,11 +45,11 @@ import json
 import logging
 import os
 import re
-import stat
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._files import read_bounded
 from ..errors import ConfigError
 from .dexycb.splits import SUBJECTS, SplitIndex
 
@@ -134,22 +134,7 @@ def _show(value) -> str:
 
 
 def _read_bounded(path: Path) -> str:
-    try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(f"{path}: id list is not a regular file")
-        if st.st_size > ID_LIST_MAX_BYTES:
-            raise ConfigError(f"{path}: id list is {st.st_size} bytes, larger than "
-                              f"{ID_LIST_MAX_BYTES}; refusing to read it")
-        with open(path, "rb") as fh:
-            data = fh.read(ID_LIST_MAX_BYTES + 1)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: id list not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the id list ({exc})") from exc
-    if len(data) > ID_LIST_MAX_BYTES:
-        raise ConfigError(f"{path}: id list is larger than {ID_LIST_MAX_BYTES} bytes; refusing "
-                          "to read it")
+    data = read_bounded(path, ID_LIST_MAX_BYTES, "id list")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -220,11 +220,7 @@ def double_sided_test(vertices, faces, config: DoubleSidedConfig | None = None,
     -------
     DoubleSidedResult
     """
-    config = config or DoubleSidedConfig()
-    v, f = as_mesh_arrays(vertices, faces, name)
-    digest = mesh_hash(v, f)
-    obs, wrong, bad = _observe(v, f, config)
-    return _verdict(obs, wrong, bad, len(f), config, digest)
+    return double_sided_triangles(vertices, faces, config, name)[0]
 
 
 def _verdict(obs, wrong, bad, n_tri, config, digest) -> DoubleSidedResult:

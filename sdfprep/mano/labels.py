@@ -15,11 +15,11 @@ from __future__ import annotations
 import io
 import logging
 import os
-import stat
 from pathlib import Path
 
 import numpy as np
 
+from .._files import read_bounded
 from ..errors import ConfigError, MeshError
 from .constants import NUM_FACES
 
@@ -35,22 +35,7 @@ _MAX_COARSE, _MAX_FINE = 5, 15
 
 def _read_npy(path: Path) -> np.ndarray:
     """The array of a bounded ``.npy`` file: header checked before the data are read."""
-    try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode):  # a FIFO or device would block or be endless
-            raise ConfigError(f"{path}: face-label path is not a regular file")
-        if st.st_size > FACE_LABELS_MAX_BYTES:  # refused before it is opened
-            raise ConfigError(f"{path}: face-label file is {st.st_size} bytes, larger than "
-                              f"{FACE_LABELS_MAX_BYTES}; not a face-label table")
-        with open(path, "rb") as fh:
-            data = fh.read(FACE_LABELS_MAX_BYTES + 1)  # bounded even if the file grew
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: face-label file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the face-label file ({exc})") from exc
-    if len(data) > FACE_LABELS_MAX_BYTES:
-        raise ConfigError(f"{path}: face-label file is larger than {FACE_LABELS_MAX_BYTES} "
-                          "bytes; not a face-label table")
+    data = read_bounded(path, FACE_LABELS_MAX_BYTES, "face-label file")
     fmt = np.lib.format
     buf = io.BytesIO(data)
     try:

@@ -14,14 +14,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..datasets.base import HandObjectSample
-from ..filters import Rejection
+from ..filters import Rejection, implausible_hand
 from ..geometry.contact import contact_measures
 from ..geometry.double_sided import DoubleSidedCache, DoubleSidedResult
 from ..geometry.sampling import NOISE_UNIFORM, SOURCE_HAND, SOURCE_OBJECT, sample_sdf
 from ..geometry.signed import MeshSDF
 from ..mano.labels import point_part_labels
 from ..store.sample import StoredSample
-from ..tolerances import WRIST_DISCREPANCY_MAX_M
 from .config import BuildConfig, sample_seed
 
 log = logging.getLogger(__name__)
@@ -96,12 +95,10 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
 
     # A hand annotation whose joints and mesh describe different hands (a zeroed or corrupt
     # file) is rejected before any mesh work: its wrist frame would be wrong.
-    limit = WRIST_DISCREPANCY_MAX_M.get(sample.dataset)
-    if (config.check_plausibility and limit is not None
-            and not sample.wrist_discrepancy <= limit):  # NaN is implausible too
-        out = refuse(Rejection.IMPLAUSIBLE_HAND.reason(
-            f"the dataset's wrist joint is {sample.wrist_discrepancy * 1e3:.2f} mm from the "
-            f"wrist of its MANO hand (> {limit * 1e3:.2f} mm)"))
+    why = (implausible_hand(sample.dataset, sample.wrist_discrepancy)
+           if config.check_plausibility else None)
+    if why is not None:
+        out = refuse(Rejection.IMPLAUSIBLE_HAND.reason(why))
         if out is not None:
             return out
     wrist = np.asarray(sample.hand_joints[0], np.float64)

@@ -19,9 +19,8 @@ from pathlib import Path
 
 from ..._files import atomic_write_json
 from ...errors import ConfigError, SdfprepError
-from ...filters import Rejection, reason_key
+from ...filters import Rejection, implausible_hand, reason_key
 from ...geometry.contact import in_contact
-from ...tolerances import WRIST_DISCREPANCY_MAX_M
 from .config import CONTACT_RULES, CONTACT_THRESHOLD
 from .reader import DexYCBReader
 
@@ -143,12 +142,10 @@ def evaluate_sample(reader: DexYCBReader, sample_id, contact_rule: str = "vertex
                             ref.mano_side)
     labels = reader.read_labels(ref)
     # the build's plausibility filter: the label's wrist against the pose_m forward pass
-    gap = reader.wrist_discrepancy(ref, labels)
-    limit = WRIST_DISCREPANCY_MAX_M["dexycb"]
-    if plausibility and not gap <= limit:
-        return SampleStatus(ref.sample_id, Rejection.IMPLAUSIBLE_HAND.value,
-                            f"the dataset's wrist joint is {gap * 1e3:.2f} mm from the wrist "
-                            f"of its MANO hand (> {limit * 1e3:.2f} mm)", ref.mano_side)
+    why = (implausible_hand(reader.dataset, reader.wrist_discrepancy(ref, labels))
+           if plausibility else None)
+    if why is not None:
+        return SampleStatus(ref.sample_id, Rejection.IMPLAUSIBLE_HAND.value, why, ref.mano_side)
     d = reader.hand_object_distances(ref, labels)
     ok = d.in_contact(contact_rule, threshold)
     reason = "ok" if ok else (f"{contact_rule} distance {d.distance(contact_rule) * 1000:.2f} "
