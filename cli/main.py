@@ -529,13 +529,22 @@ def _print_stats(s: dict) -> None:
               help="The train split's build: its scale factor goes into "
                    "TO/sdfprep_scale_factor.json (a test split is normalised with its train "
                    "split's factor). Default: this build's own.")
-def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from) -> None:
+@click.option("--mano-root", type=click.Path(exists=True), default=None,
+              help="gsdf, DexYCB: the MANO model folder (MANO_RIGHT.pkl), so that the "
+                   "annotation's hand_trans (wrist - J_0(betas)) is exact; without it "
+                   "hand_trans is written as three nulls.")
+def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from,
+               mano_root) -> None:
     """Write a build in the layout existing AlignSDF / gSDF training code reads."""
     from sdfprep.export import export
 
     kw = {"limit": limit, "overwrite": overwrite, "scale_from": scale_from}
     if fmt in ("alignsdf", "gsdf"):
         kw["images"] = not no_images
+    if mano_root is not None:
+        if fmt != "gsdf":
+            raise click.UsageError("--mano-root is used by --format gsdf only")
+        kw["mano_root"] = mano_root
     r = export(out_dir, to_dir, format=fmt, **kw)
     click.echo(f"exported {r['samples']} samples ({r['dataset']} {r['split']}) to {r['to_dir']}")
     if r.get("scale_factor"):

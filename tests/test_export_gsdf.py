@@ -473,3 +473,32 @@ def test_cli_format_gsdf(obman_gsdf, tmp_path):
     assert res.exit_code == 0, res.output
     assert "gSDF split '1'" in res.output
     assert gsdf_load(tmp_path / "obman", "obman", "train_1")[0]["img_path"].is_file()
+
+
+def test_cli_mano_root_makes_dexycb_hand_trans_exact(dexycb_gsdf, tmp_path):
+    """``export --format gsdf --mano-root``: DexYCB's hand_trans is the dataset's own
+    ``pose_m[48:51]``; without the flag it is null (three nulls, which gSDF reads as NaN);
+    other formats refuse the flag."""
+    from click.testing import CliRunner
+    from sdfprep.cli.main import cli
+
+    build, _, result, tree = dexycb_gsdf
+    raw = raw_samples(build)
+    runner = CliRunner()
+    base = ["export", str(build), "--format", "gsdf", "--no-images"]
+    trans = {}
+    for name, extra in (("with", ["--mano-root", str(tree.mano_root)]), ("without", [])):
+        res = runner.invoke(cli, [*base, "--to", str(tmp_path / name), *extra])
+        assert res.exit_code == 0, res.output
+        coco = json.loads((tmp_path / name / f"dexycb_{result['stage']}.json").read_text())
+        trans[name] = {a["id"]: a["hand_trans"] for a in coco["annotations"]}
+    assert len(trans["with"]) == 3 and trans["with"].keys() == trans["without"].keys()
+    for aid, t in trans["with"].items():
+        meta = raw[f"{aid:08d}"]["meta"]
+        labels = np.load(tree.root / meta["subject"] / meta["sequence"] / meta["serial"]
+                         / f"labels_{meta['frame']:06d}.npz")
+        np.testing.assert_allclose(t, labels["pose_m"][0, 48:51], atol=2e-6)
+    assert all(t == [None, None, None] for t in trans["without"].values())
+    res = runner.invoke(cli, ["export", str(build), "--to", str(tmp_path / "a"),
+                              "--mano-root", str(tree.mano_root)])
+    assert res.exit_code == 2 and "--format gsdf only" in res.output
