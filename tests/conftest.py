@@ -11,3 +11,10 @@ pytest_plugins = [
     "tests.obman_fixtures",
     "tests.build_fixtures",
 ]
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``runs_first`` (the minutes-long over-fitting check) go first: pytest-xdist
+    hands tests out in collection order, so a long test collected last would run alone at
+    the end of the suite on one core while the other waits."""
+    items.sort(key=lambda item: item.get_closest_marker("runs_first") is None)

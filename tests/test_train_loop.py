@@ -1,6 +1,7 @@
-"""sdfprep.train.trainer and ``sdfprep train``: model (g) over-fits a synthetic build on the
-CPU, a run resumed after a stop or a SIGKILL ends with exactly the weights of an uninterrupted
-run, the run directory (checkpoints, metrics.jsonl, loss curve), load_run and sdf_field."""
+"""sdfprep.train.trainer and ``sdfprep train``: a run resumed after a stop or a SIGKILL ends
+with exactly the weights of an uninterrupted run, the run directory (checkpoints,
+metrics.jsonl, loss curve), load_run and sdf_field. (The over-fitting check is
+tests/test_train_overfit.py.)"""
 
 from __future__ import annotations
 
@@ -24,13 +25,6 @@ from sdfprep.errors import ConfigError, TrainingError  # noqa: E402
 from sdfprep.train import HandObjectSDFDataset  # noqa: E402
 from sdfprep.train.config import TrainConfig  # noqa: E402
 from sdfprep.train.trainer import load_run, train  # noqa: E402
-
-#: The over-fitting check (CPU-sized): epochs of one step (all 8 samples), Adam's learning
-#: rate, the fall of the SDF loss asserted. Measured with these settings: 2.3x in 500 epochs
-#: (~90 s, one thread); the 10x fall takes ~1,300 epochs (test_model_g_overfits_10x).
-OVERFIT_EPOCHS = 500
-OVERFIT_LR = 5e-4
-OVERFIT_RATIO = 1.8
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -190,72 +184,3 @@ def test_load_run_and_sdf_field(obman_train_build, uninterrupted):
     snap, _ = load_run(run, checkpoint="3")  # checkpoints/epoch-00003.pt
     for k, v in snap.state_dict().items():
         assert torch.equal(v, model.state_dict()[k]), k
-
-
-def _sdf_errors(model, ds, epoch):
-    """(L_rec, mean |hand SDF error| near the hand, joints MSE, translation MSE) of the model
-    in eval mode on the stored points of ``epoch``'s draws of every sample."""
-    from sdfprep.train.losses import alignsdf_losses
-
-    ds.set_epoch(epoch)
-    batch = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
-    model.eval()
-    with torch.no_grad():
-        out = model(batch)
-        L = alignsdf_losses(out, batch, model.config)
-    gt = batch["hand_points"][..., 3]
-    near = gt.abs() < 0.05  # inside the loss clamp: the surface's neighbourhood
-    err = (out["hand_sdf"] - gt).abs()[near].mean()
-    return float(L["sdf"]), float(err), float(L["joints"]), float(L["translation"])
-
-
-def _overfit(build, mano, run, epochs: int, lr: float) -> dict:
-    """Train model (g) on the 8 samples with fixed points (8 + 8 per block, 32 x 32 images,
-    no dropout, all 8 samples per step); its errors before and after (:func:`_sdf_errors`
-    on the trained points)."""
-    from sdfprep.mano import load_mano
-    from sdfprep.train.models import AlignSDF
-
-    cfg = _small(mano, epochs=epochs, batch_size=8, lr=lr, augment=False, resample=False,
-                 decoder_dropout=0.0, all_points_from_epoch=None, seed=0)
-    points = HandObjectSDFDataset(build, n_pos=8, n_neg=8, augment=False)
-    torch.manual_seed(cfg.seed)  # the trainer's initial model
-    before = AlignSDF(cfg.resolved("obman", points.scale_factor), load_mano(mano))
-    b = _sdf_errors(before, points, 0)
-    result = train(build, run, cfg, checkpoint_every=epochs)
-    model, _ = load_run(run)
-    a = _sdf_errors(model, points, 0)
-    hist = result.history
-    print(f"{epochs} epochs, lr {lr}: SDF loss {b[0]:.5f} -> {a[0]:.5f} ({b[0] / a[0]:.1f}x; "
-          f"training curve {hist[0]['sdf']:.5f} -> {hist[-1]['sdf']:.5f}); hand SDF error "
-          f"{b[1]:.5f} -> {a[1]:.5f}; joints {b[2]:.2e} -> {a[2]:.2e} m^2; translation "
-          f"{b[3]:.2e} -> {a[3]:.2e} m^2")
-    return {"before": b, "after": a, "curve": hist[0]["sdf"] / hist[-1]["sdf"]}
-
-
-def test_model_g_overfits_8_samples(obman_train_build, tmp_path):
-    """The real model (g), CPU-sized, over-fits the 8 samples: the SDF loss on their stored
-    points falls >= 1.8x in 500 epochs (~90 s; measured 2.3x in training, 2.2x with the
-    loaded model), the hand SDF gets closer to the ground truth on them, joints and object
-    translation fall >= 10x. (A 10x fall of the SDF loss takes ~1,300 epochs:
-    test_model_g_overfits_10x, opt-in.)"""
-    build, mano = obman_train_build
-    r = _overfit(build, mano, tmp_path / "run", OVERFIT_EPOCHS, OVERFIT_LR)
-    (sdf_b, hand_b, joints_b, trans_b), (sdf_a, hand_a, joints_a, trans_a) = (r["before"],
-                                                                              r["after"])
-    assert r["curve"] >= OVERFIT_RATIO and sdf_b / sdf_a >= OVERFIT_RATIO
-    assert hand_a < 0.75 * hand_b  # measured 0.56x
-    assert joints_a < joints_b / 10 and trans_a < trans_b / 10
-
-
-@pytest.mark.skipif(not os.environ.get("SDFPREP_LONG_TRAIN_TESTS"),
-                    reason="~5 min on 2 CPU cores: set SDFPREP_LONG_TRAIN_TESTS=1")
-def test_model_g_overfits_10x(obman_train_build, tmp_path):
-    """The same over-fit, long enough for the training SDF loss to fall >= 10x (measured:
-    10x at epoch ~1,300, 13.8x after 1,600, 4.5 min; the loaded model in eval mode: 2.8x, as
-    BatchNorm's running statistics of a 1 x 1 feature map over 8 images differ from the batch
-    statistics it trained with, to which these SDFs are sensitive)."""
-    build, mano = obman_train_build
-    r = _overfit(build, mano, tmp_path / "run", 1600, OVERFIT_LR)
-    assert r["curve"] >= 10
-    assert r["after"][1] < 0.5 * r["before"][1]
