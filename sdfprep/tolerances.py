@@ -106,3 +106,7 @@ GT_WRIST_MAX_DISTANCE_M = 0.05
 #: ``PAPER_SCALE_FACTOR_WARN``, relative).
 PAPER_SCALE_FACTORS = {"obman": 7.018621123357809, "dexycb": 6.205380387894951}
 PAPER_SCALE_FACTOR_WARN = 0.05
+#: Fewest kept samples for that comparison: the paper's splits hold tens of thousands of
+#: samples (ObMan 87k, DexYCB S0 ~150k); the factor of a small tree (the demo's synthetic
+#: ObMan, a user's first 50 samples) says nothing about them.
+PAPER_SCALE_FACTOR_MIN_SAMPLES = 1000

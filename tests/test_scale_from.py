@@ -59,3 +59,8 @@ def test_a_full_split_far_from_the_papers_factor_warns(caplog):
     caplog.clear()
     _compare_with_paper("toy", 1.0)  # no published value
     assert not caplog.records
+    with caplog.at_level(logging.WARNING, logger="sdfprep.pipeline.run"):
+        _compare_with_paper("obman", 5.25, kept=999)  # a small tree (the demo): not compared
+        assert not caplog.records
+        _compare_with_paper("obman", 5.25, kept=1000)
+    assert len(caplog.records) == 1

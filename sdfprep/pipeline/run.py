@@ -39,7 +39,11 @@ from ..store.records import (
     ScaleSummary,
     ShardRecord,
 )
-from ..tolerances import PAPER_SCALE_FACTOR_WARN, PAPER_SCALE_FACTORS
+from ..tolerances import (
+    PAPER_SCALE_FACTOR_MIN_SAMPLES,
+    PAPER_SCALE_FACTOR_WARN,
+    PAPER_SCALE_FACTORS,
+)
 from .config import FORMAT_VERSION, BuildConfig, config_hash
 from .scheduling import DEFAULT_WORKER_TIMEOUT, make_executor, run_shard_tasks
 from .shard_task import _write_json, valid_record
@@ -69,10 +73,16 @@ class BuildReport:
         return int(sum(self.rejected.values()))
 
 
-def _compare_with_paper(dataset: str, factor: float | None) -> None:
-    """Warn when a full split's scale factor is far from the one AlignSDF hard-codes."""
+def _compare_with_paper(dataset: str, factor: float | None, kept: int | None = None) -> None:
+    """Warn when a full split's scale factor is far from the one AlignSDF hard-codes
+    (``kept``: the split's kept samples; fewer than PAPER_SCALE_FACTOR_MIN_SAMPLES are not
+    compared)."""
     paper = PAPER_SCALE_FACTORS.get(dataset)
     if paper is None or not factor:
+        return
+    if kept is not None and kept < PAPER_SCALE_FACTOR_MIN_SAMPLES:
+        log.debug("%s: %d kept samples, too few to compare the scale factor with the paper's",
+                  dataset, kept)
         return
     rel = factor / paper - 1.0
     if abs(rel) > PAPER_SCALE_FACTOR_WARN:
@@ -279,7 +289,7 @@ def _build(reader, config: BuildConfig, out: Path, t0: float, *, workers, limit,
         records[k] = ShardRecord.failed(k, chunks[k], chash, why)
     report = _write_manifest(out, reader, records, len(chunks), chash, identity, listed)
     if limit is None and id_list is None:
-        _compare_with_paper(reader.dataset, report.scale_factor)
+        _compare_with_paper(reader.dataset, report.scale_factor, report.kept)
     report.shards_built = len(todo) - len(failed_shards)
     report.shards_reused = reused
     report.seconds = time.perf_counter() - t0
