@@ -92,13 +92,31 @@ def closest_point_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarra
             v_ = (vb[rest] * inv)[:, None]
             w_ = (vc[rest] * inv)[:, None]
             out[rest] = a[rest] + ab[rest] * v_ + ac[rest] * w_
-    # Degenerate triangles can leave NaN (0/0); fall back to the nearest corner for those.
+    # Degenerate triangles (zero area) can leave NaN (0/0, e.g. two equal corners). Such a
+    # triangle is the union of its three edges (collinear corners: its longest edge), so the
+    # closest point is the nearest of the three segments' closest points.
     bad = ~np.isfinite(out).all(axis=1)
     if bad.any():
-        corners = tri[bad]
-        dist = np.linalg.norm(corners - p[bad][:, None, :], axis=2)
-        out[bad] = corners[np.arange(bad.sum()), dist.argmin(axis=1)]
+        q, corners = p[bad], tri[bad]
+        best = np.empty_like(q)
+        best_d = np.full(len(q), np.inf, dt)
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            on = _closest_on_segments(q, corners[:, i], corners[:, j])
+            d = np.einsum("ij,ij->i", on - q, on - q)
+            closer = d < best_d
+            best[closer], best_d[closer] = on[closer], d[closer]
+        out[bad] = best
     return out
+
+
+def _closest_on_segments(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Closest point of each segment ``a[i] b[i]`` to ``points[i]`` ((N, 3) each); a segment
+    of zero length is its point."""
+    ab = b - a
+    length2 = np.einsum("ij,ij->i", ab, ab)
+    along = np.einsum("ij,ij->i", points - a, ab)
+    t = np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0)
+    return a + np.clip(t, 0.0, 1.0)[:, None] * ab
 
 
 def _spread_bits(x: np.ndarray) -> np.ndarray:
