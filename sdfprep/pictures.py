@@ -997,7 +997,7 @@ def _mesh_view(ax, m: MeshDefects, title: str, direction) -> int:
 
 
 def mesh_picture(vertices, faces, path, *, double_sided: bool = True, config=None,
-                 name: str = "mesh") -> Picture:
+                 name: str = "mesh", defects: MeshDefects | None = None) -> Picture:
     """Draw a mesh from five views with its defects highlighted (``inspect-mesh --plot``).
 
     Panels ``view0`` ... ``view4`` (:data:`MESH_VIEWS`, orthographic, the mesh's own axes):
@@ -1018,6 +1018,10 @@ def mesh_picture(vertices, faces, path, *, double_sided: bool = True, config=Non
     config : DoubleSidedConfig, optional
     name : str
         Shown in the title and error messages.
+    defects : MeshDefects, optional
+        :func:`mesh_defects` of this mesh, already computed (``inspect-mesh`` reports the
+        same double-sided verdict it draws, without running the test twice);
+        ``double_sided`` and ``config`` are then unused.
 
     Returns
     -------
@@ -1025,7 +1029,8 @@ def mesh_picture(vertices, faces, path, *, double_sided: bool = True, config=Non
     """
     from matplotlib.patches import Patch
 
-    m = mesh_defects(vertices, faces, double_sided=double_sided, config=config, name=name)
+    m = defects if defects is not None else mesh_defects(
+        vertices, faces, double_sided=double_sided, config=config, name=name)
     fig = _figure(15, 10)
     gs = fig.add_gridspec(2, 3)
     ax = {f"view{i}": fig.add_subplot(gs[i // 3, i % 3]) for i in range(5)}

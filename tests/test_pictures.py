@@ -282,6 +282,28 @@ def test_inspect_mesh_plot_cli(tmp_path, capsys):
     assert "wrote" in cap.err and (tmp_path / "box.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_inspect_mesh_plot_runs_the_double_sided_test_once(tmp_path, capsys, monkeypatch):
+    """``inspect-mesh --plot --json``: the report's double-sided verdict is the one drawn,
+    computed once, and equals the report without ``--plot``."""
+    import trimesh
+
+    from sdfprep.geometry import double_sided as ds
+
+    v, f = fx.box()
+    path = tmp_path / "box.obj"
+    trimesh.Trimesh(v, f, process=False).export(path)
+    assert main(["inspect-mesh", str(path), "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    calls = []
+    real = ds.double_sided_triangles
+    monkeypatch.setattr(ds, "double_sided_triangles",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert main(["inspect-mesh", str(path), "--json", "--plot", str(tmp_path / "b.png")]) == 0
+    plotted = json.loads(capsys.readouterr().out)
+    assert len(calls) == 1
+    assert plotted == plain and "double_sided" in plotted
+
+
 def test_stats_plot_panels(picture_build, tmp_path):
     """stats --plot: six panels with data; the funnel, the categories (the rejected bowl
     counted in its category, from the manifest), 1/r and build time come from the build."""

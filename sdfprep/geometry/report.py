@@ -7,7 +7,8 @@ from .mesh import as_mesh_arrays, mesh_topology
 from .signed import MeshSDF
 
 
-def mesh_report(vertices, faces, double_sided: bool = True, name: str = "mesh") -> dict:
+def mesh_report(vertices, faces, double_sided: bool = True, name: str = "mesh",
+                double_sided_result=None) -> dict:
     """A JSON-ready description of a mesh as sdfprep sees it.
 
     Parameters
@@ -18,6 +19,9 @@ def mesh_report(vertices, faces, double_sided: bool = True, name: str = "mesh") 
         Also run the double-sided test (~1 s per 10k triangles).
     name : str
         For messages.
+    double_sided_result : DoubleSidedResult, optional
+        The double-sided test's result for this mesh, already computed (reported instead of
+        running the test again).
 
     Returns
     -------
@@ -41,8 +45,9 @@ def mesh_report(vertices, faces, double_sided: bool = True, name: str = "mesh") 
 
     report = {"vertices": int(len(v)), "faces": int(len(f)), "stored": topo(stored),
               "twins": m.twins.as_dict(), "single_sided": topo(t), "sign_method": m.method}
-    if double_sided:
-        r = double_sided_test(v, f, name=name)
+    if double_sided or double_sided_result is not None:
+        r = (double_sided_result if double_sided_result is not None
+             else double_sided_test(v, f, name=name))
         report["double_sided"] = {"rejected": r.rejected, "wrong_obs_ratio": r.wrong_obs_ratio,
                                   "bad_tri_ratio": r.bad_tri_ratio,
                                   "bad_triangles": r.bad_triangles,
