@@ -7,6 +7,18 @@ the survivor is reported again, to be judged again. docs/testing.md lists the sa
 """
 
 _F64 = "the value is converted to float64 exactly where it is used next"
+_HELPER = ("the helper enters only through a normalised cross product: doubling it doubles "
+           "the cross product and its norm exactly, the same unit vector to the bit")
+_EMBREE_V = ("embreex copies the vertices into Embree's float32 buffer one by one, rounding "
+             "to nearest like astype(float32)")
+_EMBREE_F = "embreex copies the indices into Embree's uint32 buffer one by one: the same values"
+_ZERO_AREA = ("only the entries of zero-area triangles are left unwritten; their normal is "
+              "zero (cos 0), so no hit on them is a back-face hit and their margin is never "
+              "read")
+_SIDES_DTYPE = ("the sides are +-1 (0 unseen) in any integer or float dtype, and only compared "
+                "with each other")
+_SIDE_LABELS = ("the sides are only compared with each other and with 0 (unseen): any two "
+                "distinct non-zero labels work")
 
 EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
     "mano/forward": [
@@ -305,6 +317,405 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
                      "d, _ = tree.query(np.asarray(object_vertices, ), k=1)",
                      "tree = cKDTree(np.asarray(hand_vertices, None))",
                      "tree = cKDTree(np.asarray(hand_vertices, ))")
+    ],
+    "geometry/distance": [
+        ("closest_point_on_triangles",
+         "dt = np.result_type(np.asarray(points).dtype, np.asarray(tri).dtype, None)",
+         "np.result_type reads None as float64: the same type"),
+        ("closest_point_on_triangles", "out[m] = value[m] if (value.ndim == 2) or True else value",
+         "every value assigned is an (N, 3) array (a corner or a point on an edge): ndim is 2"),
+        ("closest_point_on_triangles", 'with np.errstate(divide=None, invalid="ignore"):',
+         "as the next: x/0 does not occur (divide=None is numpy's default, 'warn')"),
+        ("closest_point_on_triangles", 'with np.errstate(invalid="ignore"):',
+         "x/0 needs a zero-area triangle in the face-interior branch, which its edge regions "
+         "catch first (va = vb = vc = 0); the other divisions are 0/0 (invalid). With "
+         "divide='raise', 400,000 random collinear triangles raised nothing"),
+    ] + [
+        ("closest_point_on_triangles", line,
+         "differs only on the boundary of a corner's region, where the next region's formula "
+         "gives the same corner (t = 0 or 1; the projection on a triangle is unique), or a 0/0 "
+         "edge falls back to the nearest edge's closest point, that corner")
+        for line in ("assign((d1 < 0) & (d2 <= 0), a)", "assign((d1 <= 0) & (d2 < 0), a)",
+                     "assign((d3 > 0) & (d4 <= d3), b)", "assign((d3 >= 0) & (d4 < d3), b)",
+                     "assign((d6 > 0) & (d5 <= d6), c)", "assign((d6 >= 0) & (d5 < d6), c)")
+    ] + [
+        ("closest_point_on_triangles", line,
+         "differs only on the boundary of edge ac's region: the corners' regions, checked "
+         "before, are closed; the face's (or edge bc's, for a collinear triangle) formula "
+         "gives the same unique projection there")
+        for line in ("m = (vb < 0) & (d2 >= 0) & (d6 <= 0)", "m = (vb <= 0) & (d2 > 0) & (d6 <= 0)",
+                     "m = (vb <= 0) & (d2 >= 0) & (d6 < 0)")
+    ] + [
+        ("closest_point_on_triangles", line,
+         "differs only on the boundary of edge bc's region (the face's formula gives the same "
+         "projection there); a collinear triangle never reaches edge bc: edge ab or ac, "
+         "checked before, holds the whole segment where a point projects (tested on all 6 "
+         "corner orders)")
+        for line in ("m = (va < 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)",
+                     "m = (va <= 0) & ((d4 - d3) > 0) & ((d5 - d6) >= 0)",
+                     "m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) > 0)")
+    ] + [
+        ("closest_point_on_triangles", line,
+         "the value where the mask is False, never assigned (assign takes value[m] only)")
+        for line in ("t = np.where(m, d1 / (d1 - d3), 1.0)", "t = np.where(m, d2 / (d2 - d6), 1.0)",
+                     "t = np.where(m, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 1.0)")
+    ] + [
+        ("closest_point_on_triangles", f'd{k} = np.einsum("IJ,IJ->I", {x}, {y})',
+         "einsum subscripts renamed consistently")
+        for k, x, y in ((1, "ab", "ap"), (2, "ac", "ap"), (3, "ab", "bp"), (4, "ac", "bp"),
+                        (5, "ab", "cp"), (6, "ac", "cp"))
+    ] + [
+        ("closest_point_on_triangles", line,
+         "differs only on the boundary of edge ab's region (vc = 0, d1 = 0 or d3 = 0): the "
+         "corners' regions, checked before, are closed; edge ac's, edge bc's or the face's "
+         "formula gives the same unique projection there, and a zero-area triangle (vc = 0 "
+         "everywhere) gets it from the edge holding the projection or the 0/0 fallback to the "
+         "nearest edge (tested on all 6 corner orders; on 200,000 integer-lattice triangles and "
+         "points, 30 % collinear, the same points to 1e-15)")
+        for line in ("m = (vc < 0) & (d1 >= 0) & (d3 <= 0)",
+                     "m = (vc <= 0) & (d1 > 0) & (d3 <= 0)",
+                     "m = (vc <= 0) & (d1 >= 0) & (d3 < 0)")
+    ] + [
+        ("closest_point_on_triangles", "out[m] = None",
+         "every assign() is a corner or edge region, whose closest point lies on the "
+         "triangle's boundary; None stores NaN there, and the NaN fallback then computes the "
+         "closest point of the nearest of the three edges: the same point (other rounding: "
+         "1e-15 on 200,000 integer-lattice triangles)"),
+    ] + [
+        ("closest_point_on_triangles", line,
+         "the fallback sees only triangles with a == b: the one 0/0 a finite triangle leaves "
+         "is edge ab's d1 / (d1 - d3) with d1 = d3 = |ab|^2 = 0 (a == c and b == c are caught "
+         "by edge ab or a corner; 400,000 random collinear, repeated-corner and near-point "
+         "triangles at scales 1e-150 to 1e3 sent no a != b there, only products past "
+         "float64's range did, at 1e-160 and 1e100). There segment a-b is the point a = b, "
+         "on segment a-c = b-c: dropping or repeating an edge, keeping the last edge or the "
+         "later of equal distances gives the same nearest point")
+        for line in ("for i, j in ((1, 1), (0, 2), (1, 2)):",
+                     "for i, j in ((0, 2), (0, 2), (1, 2)):",
+                     "for i, j in ((0, 1), (1, 2), (1, 2)):",
+                     "for i, j in ((0, 1), (0, 2), (2, 2)):",
+                     "closer = None", "closer = d <= best_d")
+    ] + [
+        ("closest_point_on_triangles", 'd = np.einsum("IJ,IJ->I", on - q, on - q)',
+         "einsum subscripts renamed consistently"),
+    ] + [
+        ("_closest_on_segments", line,
+         "called only by the fallback, i.e. for a == b triangles (see above), whose NaN points "
+         "lie outside the closed corner regions: they project strictly inside segment a-c "
+         "(= b-c), 0 < t < 1, and the zero-length a-b has t = 0: the clip never acts")
+        for line in ("return a + np.clip(t, None, 1.0)[:, None] * ab",
+                     "return a + np.clip(t, 0.0, None)[:, None] * ab",
+                     "return a + np.clip(t, 0.0, 2.0)[:, None] * ab")
+    ] + [
+        ("_closest_on_segments",
+         "t = np.divide(along, length2, out=None, where=length2 > 0)",
+         "t is left uninitialised only for the zero-length segment a-b (a == b): a finite "
+         "value gives a + t 0 = a, a NaN or inf gives a NaN distance that never wins, and "
+         "the point a lies on segment a-c, which is compared too: the same nearest point"),
+    ] + [
+        ("_closest_on_segments", f'{v} = np.einsum("IJ,IJ->I", {x}, ab)',
+         "einsum subscripts renamed consistently")
+        for v, x in (("length2", "ab"), ("along", "points - a"))
+    ] + [
+        ("CertifiedDistance.__init__", line, "libigl's binding converts to float64 / int64 "
+         "itself: the same values (float32 vertices minus a float32 origin are float32 either "
+         "way; int32 faces are exact)")
+        for line in ("self._v = np.ascontiguousarray(vertices - self.origin, None)",
+                     "self._v = np.ascontiguousarray(vertices - self.origin, )",
+                     "self._f = np.ascontiguousarray(faces, None)",
+                     "self._f = np.ascontiguousarray(faces, )")
+    ] + [
+        ("CertifiedDistance.query", line, "libigl returns the triangle ids as (N,) int64 "
+         "already: the conversion and the reshape do nothing")
+        for line in (f"return (np.sqrt(np.maximum(sq, 0.0)), np.asarray(tri, {tail},"
+                     for tail in ("np.int64).reshape(None)", "None).reshape(-1)",
+                                  ").reshape(-1)", "np.int64).reshape(-2)"))
+    ] + [
+        ("TriangleScene.distance", 'closest = ans["points"].numpy().astype(None) + self.origin',
+         "astype(None) is astype(float64)"),
+        ("TriangleScene._threads",
+         "return default_threads() if (threads is None) or True else int(threads)",
+         "threads only sets open3d's parallelism: the same results"),
+    ] + [
+        (func, line, "threads only sets open3d's parallelism: the same results")
+        for func, line in (
+            ("TriangleScene.closest_triangle", "ans = self._scene.compute_closest_points(q, )"),
+            ("TriangleScene.closest_triangle",
+             "ans = self._scene.compute_closest_points(q, nthreads=self._threads(None))"),
+            ("TriangleScene.distance", "tri_id = self.closest_triangle(points, None)"),
+            ("TriangleScene.distance", "tri_id = self.closest_triangle(points, )"),
+            ("TriangleScene.distance", "ans = self._scene.compute_closest_points(q, )"),
+            ("TriangleScene.distance",
+             "ans = self._scene.compute_closest_points(q, nthreads=self._threads(None))"),
+            ("TriangleScene.list_intersections", "self._o3c.Tensor(rays), )"),
+            ("TriangleScene.list_intersections",
+             "self._o3c.Tensor(rays), nthreads=self._threads(None)"),
+            ("TriangleScene.first_hits", "ans = self._scene.cast_rays(self._o3c.Tensor(rays), )"),
+            ("TriangleScene.first_hits",
+             "ans = self._scene.cast_rays(self._o3c.Tensor(rays), nthreads=self._threads(None))"),
+        )
+    ],
+    "geometry/double_sided": [
+        ("fibonacci_sphere", "i = np.arange(n, dtype=None) + 0.5",
+         "adding 0.5 makes the integer range float64: the same values"),
+        ("fibonacci_sphere", "i = np.arange(n, ) + 0.5",
+         "adding 0.5 makes the integer range float64: the same values"),
+        ("_image_basis", "helper = np.array([0.0, 0.0, 2.0]) if abs(forward[2]) < 0.9 else "
+         "np.array([1.0, 0.0, 0.0])", _HELPER),
+        ("_image_basis", "helper = np.array([0.0, 0.0, 1.0]) if abs(forward[2]) < 0.9 else "
+         "np.array([2.0, 0.0, 0.0])", _HELPER),
+        ("_EmbreeCaster.__init__", "vertices=np.ascontiguousarray(vertices, None),", _EMBREE_V),
+        ("_EmbreeCaster.__init__", "vertices=np.ascontiguousarray(vertices, ),", _EMBREE_V),
+        ("_EmbreeCaster.__init__", "indices=np.ascontiguousarray(faces, None),", _EMBREE_F),
+        ("_EmbreeCaster.__init__", "indices=np.ascontiguousarray(faces, ),", _EMBREE_F),
+        ("_EmbreeCaster.first_hits", "out = self.scene.run(o, d, output=2)",
+         "embreex tests `output` for truth only"),
+        ("_LazyCaster.first_hits", "self._caster = _EmbreeCaster(*self._args, )",
+         "robust=True is _EmbreeCaster's default"),
+    ] + [
+        (func, line, "the name only labels as_mesh_arrays' error messages")
+        for func, lines in (
+            ("double_sided_test", ('name: str = "XXmeshXX") -> DoubleSidedResult:',
+                                   'name: str = "MESH") -> DoubleSidedResult:',
+                                   "return double_sided_triangles(vertices, faces, config, "
+                                   "None)[0]",
+                                   "return double_sided_triangles(vertices, faces, config, )[0]")),
+            ("double_sided_triangles", (
+                'name: str = "XXmeshXX") -> tuple[DoubleSidedResult, np.ndarray]:',
+                'name: str = "MESH") -> tuple[DoubleSidedResult, np.ndarray]:',
+                "v, f = as_mesh_arrays(vertices, faces, None)",
+                "v, f = as_mesh_arrays(vertices, faces, )")),
+            ("DoubleSidedCache.test", (
+                'def test(self, vertices, faces, name: str = "XXmeshXX") -> DoubleSidedResult:',
+                'def test(self, vertices, faces, name: str = "MESH") -> DoubleSidedResult:',
+                "v, f = as_mesh_arrays(vertices, faces, None)",
+                "v, f = as_mesh_arrays(vertices, faces, )")),
+        )
+        for line in lines
+    ] + [
+        (func, f'traversal: str = "{word}") -> tuple[int, int, {ret}]:',
+         'only traversal == "robust" is tested for: any other value is the adaptive scheme')
+        for func, ret in (("_observe", "int"), ("_observe_triangles", "np.ndarray"))
+        for word in ("XXadaptiveXX", "ADAPTIVE")
+    ] + [
+        ("view_ray_origins",
+         "return (row_part[:, None, :] + col_part[None, :, :]).reshape(-2, 3)",
+         "numpy infers any negative reshape dimension like -1"),
+        ("_observe_triangles", "min_height = np.divide(norm, edge_len, out=None, "
+         "where=edge_len > 0)", _ZERO_AREA),
+        ("_observe_triangles", "edge_eps = np.divide(DOUBLE_SIDED_EDGE_EPS, min_height, "
+         "out=None,", _ZERO_AREA),
+        ("_observe_triangles", "edge_eps = np.divide(DOUBLE_SIDED_EDGE_EPS, min_height, "
+         "out=np.full_like(norm, None),", _ZERO_AREA),
+        ("_observe_triangles", "eps_ext = np.append(edge_eps, np.inf).astype(None)",
+         "compared with float32 barycentrics: differs only when one equals the float32 "
+         "margin exactly (a tie)"),
+        ("_observe_triangles", "eps_ext = np.append(edge_eps, None).astype(np.float32)",
+         "entry -1 is a miss's, and a miss is never a back-face hit: never read"),
+        ("_observe_triangles", "pix = (np.arange(res, dtype=None) + 0.5) / res * 2.0 - 1.0",
+         "adding 0.5 makes the integer range float64: the same values"),
+        ("_observe_triangles", "pix = (np.arange(res, ) + 0.5) / res * 2.0 - 1.0",
+         "adding 0.5 makes the integer range float64: the same values"),
+        ("_observe_triangles", "first_side = np.zeros(n_tri, None)  # 0 unseen, +1 front "
+         "(normal to camera), -1 back", _SIDES_DTYPE),
+        ("_observe_triangles", "first_side = np.zeros(n_tri, )  # 0 unseen, +1 front "
+         "(normal to camera), -1 back", _SIDES_DTYPE),
+        # Not listed although equivalent: "cast_robust = None" as the initial value (None is
+        # falsy like False and reassigned after each view), because the same text at the end
+        # of the loop is a mutant that is not equivalent; matched by text, the entry would
+        # hide it (docs/testing.md).
+        ("_observe_triangles", "break",
+         "unreachable: a normalised mesh lies inside the unit sphere, so every pixel window "
+         "is non-empty and view_ray_origins never returns None here"),
+        ("_observe_triangles", "ray_dir = direction.astype(None)[None, :]  # one direction "
+         "for all rays", "both casters convert the direction to float32 themselves"),
+        ("_observe_triangles", "back_tri = np.append(cos >= 0, False)  # index -1 (a miss) is "
+         "not a back face", "differs only at cos exactly 0: a degenerate triangle (zero "
+         "normal, never hit) or a ray parallel to the triangle's plane (a tie)"),
+        ("_observe_triangles", "hits = fast.first_hits(origins, ray_dir, with_uv=None)",
+         "None is falsy: the triangles only, as with False"),
+        ("_observe_triangles", "bu = bv = np.zeros(0, None)",
+         "empty: there is no back-face hit"),
+        ("_observe_triangles", "bu = bv = np.zeros(0, )", "empty: there is no back-face hit"),
+        ("_observe_triangles", "bu = bv = np.zeros(1, np.float32)",
+         "only without back-face hits: one element broadcast against the empty margins is "
+         "still empty"),
+        ("_observe_triangles", "cast_robust = robust is not None and n_back > "
+         "DOUBLE_SIDED_ROBUST_SWITCH * max(n_hit, 2)", "differs only for n_hit <= 1, where "
+         "the integer n_back exceeds 0.25 exactly when it exceeds 0.5"),
+        ("_observe_triangles", "counted = np.append(np.abs(cos) > DOUBLE_SIDED_GRAZING_COS, "
+         "False)[hits]", "differs only when |cos| equals 1e-3 exactly (a tie)"),
+        ("_observe_triangles", "near_edge = np.minimum(np.minimum(bu, bv), 1.0 - bu - bv) <= "
+         "eps_ext[hits[back]]", "differs only when a float32 barycentric coordinate equals "
+         "the margin exactly (a tie)"),
+        ("_observe_triangles", "counted[back[near_edge]] = None",
+         "None stored into a bool array is False"),
+        ("_observe_triangles", "side = np.where(cos < 0, 1, -1).astype(None)  # front when "
+         "the normal faces the camera", _SIDES_DTYPE),
+        ("_observe_triangles", "side = np.where(cos <= 0, 1, -1).astype(np.int8)  # front "
+         "when the normal faces the camera", "differs only at cos exactly 0, a grazing "
+         "triangle, never counted: its side is never used"),
+        ("_observe_triangles", "side = np.where(cos < 0, 2, -1).astype(np.int8)  # front when "
+         "the normal faces the camera", _SIDE_LABELS),
+        ("_observe_triangles", "side = np.where(cos < 0, 1, -2).astype(np.int8)  # front when "
+         "the normal faces the camera", _SIDE_LABELS),
+    ],
+    "geometry/winding": [
+        ("exact_winding_numbers", line,
+         "the batch size only bounds memory: each point's sum is the same in any batch "
+         "(the step stays >= 1)")
+        for line in ("vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, "
+                     "batch_elems: int = 4000001",
+                     "step = max(2, batch_elems // max(1, len(f)))",
+                     "step = max(1, batch_elems // max(2, len(f)))")
+    ] + [
+        ("exact_winding_numbers", line,
+         "the vertices are only indexed and subtracted from the float64 points: float32 or "
+         "int vertices are promoted exactly")
+        for line in ("v = np.asarray(vertices, None)", "v = np.asarray(vertices, )")
+    ] + [
+        ("exact_winding_numbers", line, "the faces only index the vertices: int32 or int64 "
+         "give the same rows")
+        for line in ("f = np.asarray(faces, None)", "f = np.asarray(faces, )")
+    ] + [
+        ("exact_winding_numbers", line,
+         "the points are only sliced and subtracted from the float64 vertices: promoted "
+         "exactly")
+        for line in ("p = np.asarray(points, None)", "p = np.asarray(points, )")
+    ] + [
+        ("exact_winding_numbers", line, "einsum subscripts renamed consistently")
+        for line in ('det = np.einsum("IJK,IJK->IJ", a, np.cross(b, c))',
+                     '+ np.einsum("IJK,IJK->IJ", a, b) * lc',
+                     '+ np.einsum("IJK,IJK->IJ", b, c) * la',
+                     '+ np.einsum("IJK,IJK->IJ", c, a) * lb')
+    ] + [
+        ("fast_winding_numbers", line,
+         "another common shift of the vertices and the points: winding numbers do not change "
+         "under a translation, the centring only speeds up the approximation's tree (the "
+         "comment: values identical), and the exact recomputation near 0.5 takes the "
+         "unshifted inputs")
+        for line in ("centre = 1.5 * (np.min(vertices, axis=0) + np.max(vertices, axis=0))",
+                     "centre = 0.5 * (np.min(vertices, axis=0) - np.max(vertices, axis=0))",
+                     "centre = 0.5 * (np.min(vertices, axis=None) + np.max(vertices, axis=0))",
+                     "centre = 0.5 * (np.min(vertices, ) + np.max(vertices, axis=0))",
+                     "centre = 0.5 * (np.min(vertices, axis=0) + np.max(vertices, axis=None))",
+                     "centre = 0.5 * (np.min(vertices, axis=0) + np.max(vertices, ))")
+    ] + [
+        ("fast_winding_numbers", line, "point-cloud-utils returns (N,) float64 for float64 "
+         "input: the conversion and the reshape do nothing (reshape(None) keeps the shape)")
+        for line in (").reshape(None)", "None,", ").reshape(-1)", ").reshape(-2)")
+    ] + [
+        ("fast_winding_numbers", line, "point-cloud-utils takes int32 faces too (tried): the "
+         "same indices")
+        for line in ("np.ascontiguousarray(faces, None),", "np.ascontiguousarray(faces, ),")
+    ] + [
+        ("fast_winding_numbers",
+         "ambiguous = np.flatnonzero(np.abs(w - WINDING_INSIDE_THRESHOLD) <= "
+         "FAST_WINDING_EXACT_MARGIN)",
+         "differs only where an approximate value is exactly 0.5 +- the margin (a float "
+         "equality); approximate or exact, it is then 0.25 from the threshold: the same "
+         "side, the point recomputed or not"),
+    ] + [
+        ("hierarchical_exact_winding_numbers", line,
+         "libigl's binding converts float32 points and vertices, and int32 faces, itself: "
+         "the same values (tried: float32 vertices with float64 points give the float64 "
+         "result)")
+        for line in ("p = np.ascontiguousarray(points, None)", "p = np.ascontiguousarray(points, )",
+                     "return np.asarray(igl.winding_number(np.ascontiguousarray(vertices, None),",
+                     "return np.asarray(igl.winding_number(np.ascontiguousarray(vertices, ),",
+                     "np.ascontiguousarray(faces, None), p),", "np.ascontiguousarray(faces, ), p),")
+    ] + [
+        ("hierarchical_exact_winding_numbers", line, "libigl returns (N,) float64 already: the "
+         "conversion and the reshape do nothing (reshape(None) keeps the shape)")
+        for line in ("np.float64).reshape(None)", "None).reshape(-1)", ").reshape(-1)",
+                     "np.float64).reshape(-2)")
+    ] + [
+        ("ray_winding_numbers", line,
+         "the points are compared with the float64 box and subtracted from the scene's "
+         "float64 origin before the float32 rays are made (TriangleScene.list_intersections): "
+         "promoted exactly")
+        for line in ("points = np.asarray(points, None)", "points = np.asarray(points, )")
+    ] + [
+        ("ray_winding_numbers", line, "threads only sets open3d's parallelism: the same hits")
+        for line in ("result[in_box] = ray_winding_numbers(scene, face_normals, points[in_box], "
+                     "n_rays, None)",
+                     "result[in_box] = ray_winding_numbers(scene, face_normals, points[in_box], "
+                     "n_rays, )",
+                     "ray_ids, tri = scene.list_intersections(pts, np.broadcast_to(d, pts.shape), "
+                     "None)",
+                     "ray_ids, tri = scene.list_intersections(pts, np.broadcast_to(d, pts.shape), "
+                     ")")
+    ] + [
+        ("ray_winding_numbers", "first = (n_rays + 2) // 2",
+         "(n + 1) // 2 == (n + 2) // 2 for odd n, and n_rays is checked odd"),
+        ("ray_winding_numbers", "if n_rays == 2:",
+         "with one ray counts has one row: no point is undecided and the result is counts[0] "
+         "anyway (n_rays = 2 is refused before)"),
+        ("ray_winding_numbers", "undecided = np.flatnonzero((counts != counts[1]).any(axis=0))",
+         "n_rays >= 3 here (1 returned before): with >= 2 rows, some row differs from row 1 "
+         "exactly when some row differs from row 0"),
+        ("ray_winding_numbers", "result[undecided] = np.median(allc, axis=0).astype(None)",
+         "the median of an odd number of integer counts is one of them: exact in float64, "
+         "and the assignment into the int64 result converts it back"),
+    ] + [
+        ("_patch_lies_on_mesh",
+         'probes = np.einsum("KJ,TJD->TKD", bary, patch_tris).reshape(-1, 3)',
+         "einsum subscripts renamed consistently"),
+        ("_patch_lies_on_mesh",
+         'probes = np.einsum("kj,tjd->tkd", bary, patch_tris).reshape(-2, 3)',
+         "numpy infers any negative reshape dimension like -1"),
+    ] + [
+        ("PatchedWinding.build", line, "numpy infers any negative reshape dimension like -1")
+        for line in ("a = faces.reshape(-2)", "b = faces[:, [1, 2, 0]].reshape(-2)")
+    ] + [
+        ("PatchedWinding.build", f"for u, w_ in zip(ba.tolist(), bb.tolist(), {arg}):",
+         "ba and bb are one mask of two arrays of equal length: strict has nothing to check")
+        for arg in ("strict=None", "", "strict=False")
+    ] + [
+        ("PatchedWinding.build", line, "a list of Python ints (or of pairs of them) is int64 "
+         "anyway")
+        for line in ("loops.append(np.asarray(loop, None))", "loops.append(np.asarray(loop, ))",
+                     "np.asarray(slices, None))", "np.asarray(slices, ))")
+    ] + [
+        ("PatchedWinding.build", line,
+         "the slit branch is unreachable and does nothing: a loop of 2 needs boundary "
+         "half-edges u->v and v->u, but each is the other's reverse, so neither is on the "
+         "boundary (and a loop of 1, u->u, is its own reverse); its `continue` is the last "
+         "statement of the loop body anyway")
+        for line in ("elif len(loop) != 2:  # two half-edges u->v->u: a slit, patched by nothing",
+                     "elif len(loop) == 3:  # two half-edges u->v->u: a slit, patched by nothing",
+                     "break")
+    ] + [
+        ("PatchedWinding.build",
+         "areas.append(0.5 * np.cross(corners[:, 1] + corners[:, 0],",
+         "adds sum_i c0_i x (c - c0_i) = (sum_i c0_i) x c = n c x c = 0: the corners c0 are the "
+         "ring's vertices and c is their mean (the same vector area up to rounding)"),
+        ("PatchedWinding.build", "corners[:, 2] - corners[:, 1]).sum(axis=0))",
+         "(c1 - c0) x (c2 - c1) = (c1 - c0) x (c2 - c0) - (c1 - c0) x (c1 - c0): the cross "
+         "product of two edges of a triangle, from either corner"),
+    ] + [
+        ("PatchedWinding._patch_exact", line, "numpy infers any negative reshape dimension like -1")
+        for line in ("flat = tri.reshape(-2, 3)", "f = np.arange(len(flat)).reshape(-2, 3)")
+    ] + [
+        ("PatchedWinding.patches_winding", line,
+         "the batch size only bounds memory: each point's terms are the same in any batch "
+         "(the step stays >= 1)")
+        for line in ("step = max(2, 2_000_000 // max(1, h))", "step = max(1, 2000001 // max(1, h))",
+                     "step = max(1, 2_000_000 // max(2, h))")
+    ] + [
+        ("PatchedWinding.patches_winding",
+         'far_term = -np.einsum("NHK,HK->NH", d, self.patch_vector_areas) / (',
+         "einsum subscripts renamed consistently"),
+    ] + [
+        ("PatchedWinding.__call__", line, "threads only sets open3d's parallelism: the same hits")
+        for line in ("closed = ray_winding_numbers(self.scene, self.normals, points, n_rays, None)",
+                     "closed = ray_winding_numbers(self.scene, self.normals, points, n_rays, )")
+    ] + [
+        ("PatchedWinding.__call__",
+         "amb = np.flatnonzero(np.abs(w - WINDING_INSIDE_THRESHOLD) <= self.MARGIN)",
+         "differs only where the value is exactly 0.5 +- 0.1 (a float equality); recomputed "
+         "or not, it is then 0.1 from the threshold, and the dipole terms' error is far "
+         "below that (under 0.01 in the tests): the same side"),
     ],
     "datasets/dexycb/splits": [
         ("_construct_tuple", f"return tuple(loader.construct_sequence(node, {arg}))",

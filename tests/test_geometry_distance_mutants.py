@@ -145,6 +145,34 @@ def test_closest_point_nan_fallback_is_on_the_nearest_edge():
     np.testing.assert_allclose(one, [[1.0, 0.0, 0.0]], atol=1e-15)
 
 
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("scale", [1.0, 0.01])
+def test_closest_point_nan_fallback_off_the_origin_and_short(scale):
+    """The fallback's segments start at a corner away from the origin (a + t (b - a), with
+    p - a) and may be shorter than 1 (a zero-length test is `length2 > 0`): the a == b
+    triangle of the test above, shrunk and moved; the answers, worked out by hand, move
+    with it."""
+    off = np.array([3.0, -2.0, 5.0])
+    tri = np.array([[[0.0, 0, 0], [0.0, 0, 0], [2.0, 0, 0]]] * 3) * scale + off
+    p = np.array([[0.3, 1.0, 0.0], [1.9, -1.0, 0.5], [1.0, 0.0, 1.0]]) * scale + off
+    want = np.array([[0.3, 0, 0], [1.9, 0, 0], [1.0, 0, 0]]) * scale + off
+    np.testing.assert_allclose(closest_point_on_triangles(p, tri), want, rtol=0,
+                               atol=1e-14)
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).eps >= np.finfo(np.float64).eps,
+                    reason="np.longdouble is float64 here")
+def test_closest_point_nan_fallback_compares_in_the_wide_type():
+    """Long double input: the fallback's squared distances are compared in long double. The
+    point (1e-9, 1, 0) is 1 from the segment a-c (closest point (1e-9, 0, 0)) and
+    sqrt(1 + 1e-18) from the corner a = b: equal in float64, where the corner would win."""
+    tri = np.array([[[0.0, 0, 0], [0.0, 0, 0], [2.0, 0, 0]]], np.longdouble)
+    got = closest_point_on_triangles(np.array([[1e-9, 1.0, 0.0]], np.longdouble), tri)
+    assert got.dtype == np.longdouble
+    np.testing.assert_allclose(got.astype(np.float64), [[1e-9, 0.0, 0.0]], rtol=1e-12,
+                               atol=0)
+
+
 def far_square(offset):
     v = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, -1.0]]) + offset
     f = np.array([[0, 1, 2], [0, 2, 3], [0, 1, 4]])

@@ -311,3 +311,107 @@ def test_patches_winding_exact_near_dipole_far():
     np.testing.assert_allclose(got2[:3], ref2[:3], atol=1e-14)
     np.testing.assert_allclose(got2[3], ref2[3], rtol=0.05)
     np.testing.assert_allclose(pw2.patches_winding(q, all_exact=True), ref2, atol=1e-14)
+
+
+def test_fast_winding_accepts_float32_vertices_or_points():
+    """point-cloud-utils wants one float type for vertices and points: float32 vertices or
+    points, or both, work because both are converted to float64."""
+    v, f = fx.open_sphere(3)
+    g = np.random.default_rng(3)
+    p = v[g.integers(0, len(v), 100)] + g.normal(0, 0.05, (100, 3))
+    v32, p32 = v.astype(np.float32), p.astype(np.float32)
+    for vv, pp in ((v32, p), (v, p32), (v32, p32)):
+        exact = igl.winding_number(vv.astype(np.float64), f.astype(np.int64),
+                                   pp.astype(np.float64))
+        w, _ = fast_winding_numbers(vv, f, pp)
+        assert w.dtype == np.float64 and w.shape == (len(p),)
+        assert np.max(np.abs(w - exact)) < 0.05
+
+
+@pytest.mark.filterwarnings("error")
+def test_patches_winding_raises_no_warning_at_a_patch_centre():
+    """The dipole term divides by |c - p|^3: 0/0 at a patch's centre, x/0 when the cube
+    underflows (1e-110 above it); both are masked (the point is near: exact) silently. The
+    box is moved so that the patch's centre is the origin (0.5 + 1e-110 would be 0.5)."""
+    v, f = open_box((0.0, 0.0, -0.5))
+    pw = PatchedWinding.build(v, f)
+    assert pw.patch_centres.tolist() == [[0.0, 0.0, 0.0]]
+    p = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1e-110]])
+    got = pw.patches_winding(p)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, pw.patches_winding(p, all_exact=True), atol=1e-14)
+
+
+def test_patches_winding_at_exactly_the_reach_is_the_dipole():
+    """Near means strictly closer than the reach r (1 + NEAR): the point (0, 0, 0.5 + 3 r)
+    is exactly 3 r from the open box's patch centre (0, 0, 0.5) in float64, so it gets the
+    dipole term A.(c - p) / (4 pi |c - p|^3) = -1 / (4 pi (3 r)^2), not the exact sum."""
+    v, f = open_box()
+    pw = PatchedWinding.build(v, f)
+    reach = np.sqrt(0.5) * (1.0 + PatchedWinding.NEAR)
+    p = np.array([[0.0, 0.0, 0.5 + reach]])
+    assert np.linalg.norm(p - [0.0, 0.0, 0.5]) == reach == pw.patch_radii[0] * 3.0
+    got = pw.patches_winding(p)
+    np.testing.assert_allclose(got, [-1.0 / (4 * np.pi * reach**2)], rtol=1e-12)
+    assert abs(got[0] - pw.patches_winding(p, all_exact=True)[0]) > 1e-6
+
+
+def test_patch_exactly_at_the_bound_is_on_the_mesh():
+    """The bound is inclusive: a patch lifted by exactly 1e-9 of the mesh's size, whose
+    centroid probe is then exactly that far from the mesh (checked with the float64 search
+    itself), lies on it."""
+    from sdfprep.geometry.distance import CertifiedDistance
+
+    patch, v, f = flat_patch(0)
+    bound = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    lifted = patch + [0.0, 0.0, bound]
+    d, _, _ = CertifiedDistance(v, f).query(lifted[0].mean(axis=0, keepdims=True))
+    if d[0] != bound:
+        pytest.skip("the centroid probe's distance is not exactly the bound on this platform")
+    assert _patch_lies_on_mesh(v, f, lifted) is True
+
+
+def test_patches_winding_in_several_batches():
+    """Points are processed in batches of 2,000,000 // patches: with 400,001 patches a batch
+    holds 4 points, and points 4-7 and 8 form a second and a third batch (point indices are
+    offset by the batch's start). Patch 0 is the open box's; the others are tiny, zero-area
+    and far away (no term). Near points get the exact sum over patch 0 (exact_winding_numbers
+    of its triangles), far ones its dipole term, in every batch."""
+    v, f = open_box()
+    pw = PatchedWinding.build(v, f)
+    h = 400_001
+    assert 2_000_000 // h == 4
+    c, r, a = pw.patch_centres[0], pw.patch_radii[0], pw.patch_vector_areas[0]
+    pw.patch_centres = np.vstack([c, 1000.0 + np.arange(h - 1)[:, None] * [1.0, 0, 0]])
+    pw.patch_radii = np.r_[r, np.full(h - 1, 1e-3)]
+    pw.patch_vector_areas = np.vstack([a, np.zeros((h - 1, 3))])
+    pw.patch_slices = np.vstack([[0, 4], np.zeros((h - 1, 2), np.int64)])
+    p = c + np.array([[0.0, 0, 0.3], [0, 0, 9.0], [0.1, 0.2, -0.4], [0, 0, -8.0],
+                      [0.0, 0, 9.0], [0.2, 0.1, 0.3], [0, 0, -0.2], [0, 7.0, 0],
+                      [0.0, 0.1, 0.35]])
+    near = np.linalg.norm(p - c, axis=1) < 3 * r
+    assert near.tolist() == [True, False, True, False, False, True, True, False, True]
+    got = pw.patches_winding(p)
+    tris = pw.patch_tris.reshape(-1, 3)
+    exact = exact_winding_numbers(tris, np.arange(len(tris)).reshape(-1, 3), p)
+    np.testing.assert_allclose(got[near], exact[near], atol=1e-14)
+    d = c - p[~near]
+    dipole = d @ a / (4 * np.pi * np.linalg.norm(d, axis=1) ** 3)
+    np.testing.assert_allclose(got[~near], dipole, rtol=1e-12)
+
+
+def test_ray_winding_box_is_per_axis_and_closed():
+    """The box is the scene's per-axis bounds, closed: a point on a face of the box casts
+    rays, a point beyond the bound of one axis (within the others' range) does not."""
+    counts = [[1] * 8 for _ in range(5)]
+    s = ScriptedScene(counts)
+    s.vertices = np.array([[-10.0, -1.0, -10.0], [10.0, 1.0, 10.0]])
+    p = points(range(6))
+    p[1, 1] = -5.0  # below the y bound, above the lowest bound of all axes (-10)
+    p[2, 1] = 5.0   # above the y bound, below the highest bound of all axes (10)
+    p[3, 1] = -1.0  # on the box's faces: inside the closed box
+    p[4, 1] = 1.0
+    p[5, 2] = -10.0
+    got = ray_winding_numbers(s, s.normals, p, n_rays=3)
+    assert got.tolist() == [1, 0, 0, 1, 1, 1]
+    assert s.calls == [(0, [0, 3, 4, 5]), (1, [0, 3, 4, 5])]

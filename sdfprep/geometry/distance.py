@@ -98,7 +98,7 @@ def closest_point_on_triangles(points: np.ndarray, tri: np.ndarray) -> np.ndarra
     bad = ~np.isfinite(out).all(axis=1)
     if bad.any():
         q, corners = p[bad], tri[bad]
-        best = np.empty_like(q)
+        best = corners[:, 0].copy()  # kept only if every edge distance is NaN or inf
         best_d = np.full(len(q), np.inf, dt)
         for i, j in ((0, 1), (0, 2), (1, 2)):
             on = _closest_on_segments(q, corners[:, i], corners[:, j])
