@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, MeshError
 from ..tolerances import POINT_BATCH, WINDING_INSIDE_THRESHOLD, WINDING_RAYS
 from .distance import CertifiedDistance, TriangleScene, spatial_order
 from .mesh import MeshTopology, as_mesh_arrays, face_cross, mesh_topology
@@ -123,7 +123,8 @@ class MeshSDF:
     Raises
     ------
     MeshError
-        If the mesh is empty, has NaNs, bad indices or only zero-area triangles.
+        If the mesh is empty, has NaNs, bad indices or only zero-area triangles, or (never
+        seen) the twin reduction leaves no face to sign with.
 
     Notes
     -----
@@ -142,8 +143,13 @@ class MeshSDF:
         self.single = single_sided(self.vertices, self.faces)
         self.twins = self.single.report
         sv, sf = self.single.vertices, self.single.sign_faces
+        if len(sf) == 0:
+            # Not met in practice (the outermost faces are always seen and kept); it used to
+            # surface as an IndexError from the topology of an empty mesh.
+            raise MeshError(f"{name}: the twin reduction left no face to compute signs from "
+                            f"({self.twins})")
         self.topology = mesh_topology(sv, sf, welded=True)
-        natural = choose_sign_method(self.topology) if len(sf) else "fast_winding"
+        natural = choose_sign_method(self.topology)
         if method == "auto":
             method = natural
         elif method == "ray_winding" and natural != "ray_winding":
@@ -162,7 +168,7 @@ class MeshSDF:
                 method = "fast_winding"
         self.method = method
         self._sign_vertices, self._sign_faces = sv, sf
-        self.face_normals = face_cross(sv, sf) if len(sf) else np.zeros((0, 3))
+        self.face_normals = face_cross(sv, sf)
         # An inward-oriented closed mesh has winding -1 inside: flip the crossings.
         self._orientation = -1 if (self.topology.is_closed and self.topology.volume < 0) else 1
         self._scene = None
