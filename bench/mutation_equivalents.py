@@ -717,6 +717,69 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
          "or not, it is then 0.1 from the threshold, and the dipole terms' error is far "
          "below that (under 0.01 in the tests): the same side"),
     ],
+    "geometry/signed": [
+        ("MeshSDF.__init__", f"self.topology = mesh_topology(sv, sf, {arg})",
+         "welded=True only skips welding the single-sided mesh's vertices, which single_sided "
+         "already welded: welding them again is the identity, the same topology")
+        for arg in ("welded=None", "", "welded=False")
+    ] + [
+        ("MeshSDF.__init__", 'self._patched = ""',
+         "only read when the method is patched_winding, where it is the PatchedWinding"),
+    ] + [
+        ("MeshSDF.__init__", line,
+         "the orientation only scales the normals whose dot products' signs "
+         "ray_winding_numbers counts: a factor 2 keeps every sign")
+        for line in ("self._orientation = -2 if (self.topology.is_closed and "
+                     "self.topology.volume < 0) else 1",
+                     "self._orientation = -1 if (self.topology.is_closed and "
+                     "self.topology.volume < 0) else 2")
+    ] + [
+        ("MeshSDF.__init__", "self._orientation = -1 if (self.topology.is_closed and "
+         "self.topology.volume <= 0) else 1",
+         "differs only for a closed mesh of signed volume exactly 0 (parts of opposite "
+         "orientation and equal volume), which no orientation signs right everywhere"),
+        ("MeshSDF.winding", "self.scene, self.face_normals / self._orientation, points, "
+         "WINDING_RAYS, threads", "the orientation is +-1: dividing by it is multiplying"),
+        ("MeshSDF.winding", "return w.astype(None), 0", "numpy's default dtype is float64"),
+    ] + [
+        (func, line, "threads only sets the native queries' parallelism: the same answers")
+        for func, line in (
+            ("MeshSDF.winding", "self.scene, self.face_normals * self._orientation, points, "
+             "WINDING_RAYS, None"),
+            ("MeshSDF.winding", "self.scene, self.face_normals * self._orientation, points, "
+             "WINDING_RAYS, )"),
+            ("MeshSDF.winding", "return self._patched(points, WINDING_RAYS, None)"),
+            ("MeshSDF.winding", "return self._patched(points, WINDING_RAYS, )"),
+            ("MeshSDF.query", "w, k = self.winding(q, None)"),
+            ("MeshSDF.query", "w, k = self.winding(q, )"),
+            ("signed_distance",
+             "result = MeshSDF(vertices, faces, method=method).query(points, None)"),
+            ("signed_distance",
+             "result = MeshSDF(vertices, faces, method=method).query(points, )"))
+    ] + [
+        ("MeshSDF.query", "def query(self, points, threads: int | None = None, refine: bool "
+         "= False,", "refine has no effect (documented: accepted for compatibility)"),
+    ] + [
+        ("MeshSDF.query", line,
+         "the order of the points within a batch only serves locality: each point's distance "
+         "and winding number are its own (test_query_order_is_only_for_locality; the exactly "
+         "recomputed fast-winding values can differ in the last bit, which decides no sign)")
+        for line in ("presorted: bool = True) -> SignedDistanceResult:",
+                     "order = s + (np.arange(m) if (presorted) and False else "
+                     "spatial_order(p[s : s + m]))",
+                     "order = s + (np.arange(m) if (presorted) or True else "
+                     "spatial_order(p[s : s + m]))")
+    ] + [
+        ("MeshSDF.query", line,
+         "every consumer converts the points to float64 itself: integer and float32 points "
+         "give bit-identical answers (test_query_result_dtypes_and_order_for_any_input_dtype)")
+        for line in ("p = np.ascontiguousarray(points, dtype=None)",
+                     "p = np.ascontiguousarray(points, )")
+    ] + [
+        ("MeshSDF.query", "dist[order] = np.where(w >= WINDING_INSIDE_THRESHOLD, -d, d)",
+         "differs only at a winding number of exactly 0.5: on the surface (d = 0, and -0.0 == "
+         "0.0) or a float tie of an exact sum"),
+    ],
     "datasets/dexycb/splits": [
         ("_construct_tuple", f"return tuple(loader.construct_sequence(node, {arg}))",
          "PyYAML fills the deferred inner collections before load returns: the same value")
