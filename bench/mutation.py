@@ -63,10 +63,16 @@ MODULES: dict[str, list[str]] = {
     "geometry/sampling": ["tests/test_geometry_sampling.py"],
     "geometry/contact": ["tests/test_geometry_contact.py"],
     "geometry/double_sided": ["tests/test_geometry_double_sided.py"],
-    "geometry/signed": ["tests/test_geometry_signed.py"],
-    "geometry/winding": ["tests/test_geometry_signed.py", "tests/test_geometry_twins.py"],
-    "geometry/distance": ["tests/test_geometry_properties.py", "tests/test_geometry_twins.py"],
+    "geometry/signed": ["tests/test_geometry_signed.py", "tests/test_geometry_signed_mutants.py"],
+    "geometry/winding": ["tests/test_geometry_winding_mutants.py", "tests/test_geometry_signed.py"],
+    "geometry/distance": [
+        "tests/test_geometry_distance_mutants.py",
+        "tests/test_geometry_properties.py",
+        "tests/test_geometry_twins.py::test_distances_on_slivers_are_exact",
+        "tests/test_geometry_twins.py::test_float32_search_is_not_enough_on_slivers",
+    ],
     "geometry/twins": ["tests/test_geometry_twins.py"],
+    "filters": ["tests/test_filters.py"],
 }
 
 # Functions mutated by default where the whole module is not (the shard module holds the

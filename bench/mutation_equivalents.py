@@ -780,6 +780,15 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
          "differs only at a winding number of exactly 0.5: on the surface (d = 0, and -0.0 == "
          "0.0) or a float tie of an exact sum"),
     ],
+    "filters": [
+        ("implausible_hand", 'f"its MANO hand (> {limit * 1001.0:.2f} mm)")',
+         "message text: both configured limits (5 mm, 1 mm) print the same to 0.01 mm"),
+    ] + [
+        ("reason_key", line, "only the text before the first colon is kept: any maxsplit "
+         "gives the same first piece")
+        for line in ('return reason.split(":", )[0].strip() if reason else ""',
+                     'return reason.split(":", 2)[0].strip() if reason else ""')
+    ],
     "datasets/dexycb/splits": [
         ("_construct_tuple", f"return tuple(loader.construct_sequence(node, {arg}))",
          "PyYAML fills the deferred inner collections before load returns: the same value")
