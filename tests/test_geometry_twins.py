@@ -347,3 +347,47 @@ def test_flat_sheet_has_no_inside():
     p = np.random.default_rng(0).normal(0, 0.05, (3000, 3))
     res = m.query(p)
     assert (res.distance > 0).all() and np.abs(res.winding).max() < 0.5
+
+
+def test_row_keys_give_the_scalar_keys_sets(monkeypatch):
+    """Above 2,000,000 vertices the position triples are compared as rows instead of int64
+    keys: forced here on a messy doubled mesh, the single-sided mesh is the same (the same
+    representatives, sets and orientations)."""
+    from sdfprep.geometry import twins
+
+    v, f = fx.capsule_union()[0]
+    rng = fx.rng(8)
+    doubled = np.concatenate([f, f[:, ::-1]])[rng.permutation(2 * len(f))]
+    doubled = np.concatenate([doubled, doubled[:50]])  # same-winding duplicates too
+    scalar = twins.single_sided(v, doubled)
+    monkeypatch.setattr(twins, "_SCALAR_KEY_MAX_VERTICES", 0)
+    rows = twins.single_sided(v, doubled)
+    for name in ("vertices", "sign_faces", "distance_faces", "distance_index"):
+        np.testing.assert_array_equal(getattr(rows, name), getattr(scalar, name), name)
+    assert rows.report == scalar.report
+    assert scalar.report.twin_sets == len(f) and scalar.report.opposite_sets == len(f)
+
+
+def test_every_kind_of_degenerate_face_is_kept_for_distances_only():
+    """Faces with two equal corners (first-second, second-third, first-third) sign nothing:
+    the sign faces are the box's; the distance faces hold them after the box's, with their
+    input indices."""
+    from sdfprep.geometry.twins import single_sided
+
+    v, f = fx.box()
+    bad = np.array([[0, 0, 1], [2, 3, 3], [4, 5, 4]])
+    s = single_sided(v, np.concatenate([f, bad]))
+    ref = single_sided(v, f)
+    np.testing.assert_array_equal(s.sign_faces, ref.sign_faces)
+    assert s.distance_index[-3:].tolist() == [12, 13, 14]
+    assert len(s.distance_faces) == 15
+
+
+def test_twin_report_as_dict_is_its_fields():
+    from sdfprep.geometry.twins import TwinReport
+
+    r = TwinReport(twin_sets=3, opposite_sets=2, duplicate_faces=4, reoriented_faces=1,
+                   dropped_faces=5, sheet_faces=6, patches=7, welded_vertices=8)
+    assert r.as_dict() == {"twin_sets": 3, "opposite_sets": 2, "duplicate_faces": 4,
+                           "reoriented_faces": 1, "dropped_faces": 5, "sheet_faces": 6,
+                           "patches": 7, "welded_vertices": 8}

@@ -147,6 +147,12 @@ def _even_permutation(f: np.ndarray, s: np.ndarray) -> np.ndarray:
     return f[rows, (pos + 1) % 3] == s[:, 1]
 
 
+#: Below this many (welded) vertices a sorted position triple is one int64 key
+#: ``(a n + b) n + c`` (n**3 fits in int64), which np.unique sorts ~5x faster than rows;
+#: above it the rows themselves are compared (the same sets).
+_SCALAR_KEY_MAX_VERTICES = 2_000_000
+
+
 def single_sided(vertices: np.ndarray, faces: np.ndarray, *, views: int = TWIN_VIEWS,
                  resolution: int = TWIN_VIEW_RESOLUTION) -> SingleSided:
     """Reduce a triangle soup to one oriented triangle per position triple (module doc).
@@ -170,7 +176,7 @@ def single_sided(vertices: np.ndarray, faces: np.ndarray, *, views: int = TWIN_V
     degenerate = (fw[:, 0] == fw[:, 1]) | (fw[:, 1] == fw[:, 2]) | (fw[:, 0] == fw[:, 2])
     good = np.flatnonzero(~degenerate)
     s = np.sort(fw[good], axis=1)
-    if n_v < 2_000_000:  # n_v**3 fits in int64
+    if n_v < _SCALAR_KEY_MAX_VERTICES:
         key = (s[:, 0] * n_v + s[:, 1]) * n_v + s[:, 2]
         _, first, group, counts = np.unique(key, return_index=True, return_inverse=True,
                                             return_counts=True)
