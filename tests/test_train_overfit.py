@@ -1,6 +1,6 @@
 """Issue 15's over-fitting check: the real model (g), CPU-sized, over-fits the 8 demo samples.
 
-One training run (~5 min on one core; measured 12.0x, Hse median 3.9 cm^2 against the
+One training run (~8 min on one core; measured 12.0x, Hse median 3.9 cm^2 against the
 sphere's 7.6 and epoch 450's 9.8, docs/train.md) shows
 
 * the SDF loss (L_rec, the paper's clamped L1 of both decoders) falls >= 10x,
