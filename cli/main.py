@@ -108,16 +108,15 @@ def inspect_mesh(mesh_file: str, no_double_sided: bool, as_json: bool,
     name = shown(mesh_file)
     try:
         v, f = load_mesh_file(mesh_file)
+        drawn = None
         if plot:  # the picture's double-sided test is the report's: run it once
             from sdfprep.pictures import mesh_defects, mesh_picture
 
             defects = mesh_defects(v, f, double_sided=not no_double_sided, name=name)
             mesh_picture(v, f, plot, name=name, defects=defects)
-            report = {"file": name, **mesh_report(v, f, double_sided=False, name=name,
-                                                   double_sided_result=defects.double_sided)}
-        else:
-            report = {"file": name, **mesh_report(v, f, double_sided=not no_double_sided,
-                                                   name=name)}
+            drawn = defects.double_sided
+        report = {"file": name, **mesh_report(v, f, double_sided=not no_double_sided,
+                                               name=name, double_sided_result=drawn)}
     except SdfprepError as exc:  # printed by main(): the message names the file as given
         exc.args = (shown(str(exc)),)
         raise

@@ -89,17 +89,17 @@ def _hse(run, build, reader, out, checkpoint) -> list:
 def _sphere_hse(build, reader) -> list:
     """Hse of an uninformed hand: an icosphere at the ground-truth hand's centroid with its
     RMS radius (the Hse fit then optimises its scale and translation as for a prediction)."""
-    import trimesh
-
     from sdfprep.train import metrics as M
+
+    from . import geometry_fixtures as fx
 
     rows = []
     for sid in HandObjectSDFDataset(build, augment=False).sample_ids:
         s = reader.load(sid, with_image=False)
         v, f = np.asarray(s.hand_vertices, np.float64), np.asarray(s.hand_faces)
         c = v.mean(0)
-        sphere = trimesh.creation.icosphere(3, float(np.sqrt(((v - c) ** 2).sum(1).mean())))
-        rows.append(M.shape_errors((sphere.vertices + c, sphere.faces), (v, f),
+        sphere = fx.sphere(3, float(np.sqrt(((v - c) ** 2).sum(1).mean())), c)
+        rows.append(M.shape_errors(sphere, (v, f),
                                    n_points=HSE_POINTS).hse_cm2)
     return rows
 

@@ -20,8 +20,8 @@ def mesh_report(vertices, faces, double_sided: bool = True, name: str = "mesh",
     name : str
         For messages.
     double_sided_result : DoubleSidedResult, optional
-        The double-sided test's result for this mesh, already computed (reported instead of
-        running the test again).
+        With ``double_sided``: the test's result for this mesh, already computed (reported
+        instead of running the test again).
 
     Returns
     -------
@@ -45,7 +45,7 @@ def mesh_report(vertices, faces, double_sided: bool = True, name: str = "mesh",
 
     report = {"vertices": int(len(v)), "faces": int(len(f)), "stored": topo(stored),
               "twins": m.twins.as_dict(), "single_sided": topo(t), "sign_method": m.method}
-    if double_sided or double_sided_result is not None:
+    if double_sided:
         r = (double_sided_result if double_sided_result is not None
              else double_sided_test(v, f, name=name))
         report["double_sided"] = {"rejected": r.rejected, "wrong_obs_ratio": r.wrong_obs_ratio,
