@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import pickle
 
-import igl
 import numpy as np
 import pytest
 from scipy.sparse import coo_matrix
@@ -62,6 +61,23 @@ def components(f, n):
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     return labels[f[:, 0]]
+
+
+def solid_angle_winding(v, f, points):
+    """Exact winding numbers by the full solid-angle sum (van Oosterom & Strackee).
+
+    Deliberately not libigl's hierarchical ``winding_number``: libigl 2.6.3 returned 1.0,
+    0.912, 0.905 or 0.590 on identical calls for the bottle's axis centroid, a point 1e-18
+    off the planes of its tree's boxes (seen in CI; reproduced by repeating the call)."""
+    out = []
+    for p in np.asarray(points, np.float64):
+        a, b, c = (v[f[:, k]] - p for k in range(3))
+        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+        det = np.einsum("ij,ij->i", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc
+               + np.einsum("ij,ij->i", b, c) * la + np.einsum("ij,ij->i", c, a) * lb)
+        out.append(np.arctan2(det, den).sum() / (2.0 * np.pi))
+    return np.array(out)
 
 
 def volume(v, f):
@@ -195,7 +211,7 @@ def test_reference_closed_outward_winding_one(models, name):
     big = int(np.argmax(volumes))
     inside = rv[np.unique(rf[labels == big])].mean(axis=0)  # centre of the main part
     far = np.array([3.0, 3.0, 3.0])
-    w = igl.winding_number(rv, rf, np.array([inside, far]))
+    w = solid_angle_winding(rv, rf, np.array([inside, far]))
     np.testing.assert_allclose(w, [1.0, 0.0], atol=1e-6)
 
 
