@@ -117,6 +117,13 @@ def hierarchical_exact_winding_numbers(vertices: np.ndarray, faces: np.ndarray,
     bounding-box tree and replaces every subtree whose box does not contain the point by the
     (exact) solid angle of a fan over that subtree's boundary edges (Jacobson et al. 2013).
     On a 30k-triangle open mesh: ~40 us per point against ~12 ms for the full sum.
+
+    Known limit (libigl 2.6.3): for a query point within ~1e-17 of a symmetry plane of the
+    mesh (a revolved bottle's centroid, ``(9.8e-19, 0, 0)``, on the plane x = 0 where its
+    meridian vertices lie at ~1e-17) identical calls returned 1.0, 0.91 or 0.59. The points
+    sdfprep asks about are surface samples plus Gaussian noise, never that close to such a
+    plane, and none of 6,000 random points x 20 repeats on three meshes differed from the
+    full sum; references in the tests use the full sum where the point is constructed.
     """
     igl = require("igl")
     p = np.ascontiguousarray(points, np.float64)
