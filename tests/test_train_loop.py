@@ -93,7 +93,14 @@ def test_run_directory(uninterrupted):
     assert meta["config"]["epochs"] == 3 and meta["config"]["scale_factor"] > 0
     assert meta["identity_hash"] == result.config.identity_hash()
     assert not list((run / "checkpoints").glob("*.tmp*"))
-    assert (run / "checkpoints" / "epoch-00003.pt").exists()
+    snapshot = torch.load(run / "checkpoints" / "epoch-00003.pt", weights_only=True)
+    latest = torch.load(run / "checkpoints" / "latest.pt", weights_only=True)
+    # a snapshot holds the weights (for load_run), not the optimiser's state (resume: latest)
+    assert snapshot["weights_only"] and snapshot["epoch"] == latest["epoch"] == 3
+    assert not {"optimizer", "scheduler", "rng", "history"} & set(snapshot)
+    assert snapshot["config"] == latest["config"]
+    for k, v in latest["model"].items():
+        assert torch.equal(v, snapshot["model"][k]), k
 
 
 def test_resume_after_stop_is_identical(obman_train_build, uninterrupted, tmp_path):

@@ -5,7 +5,7 @@ A run directory::
     RUN/config.json              the resolved TrainConfig, the build, the config's identity hash
     RUN/checkpoints/latest.pt    model, optimiser, scheduler, torch RNG states, epoch, history
                                  (written under a unique temporary name, then renamed)
-    RUN/checkpoints/epoch-NNNNN.pt   snapshots every ``snapshot_every`` epochs
+    RUN/checkpoints/epoch-NNNNN.pt   snapshots every ``snapshot_every`` epochs (weights only)
     RUN/metrics.jsonl            one JSON line per finished epoch (mean losses, lr, speed)
     RUN/loss_curve.png           the loss curves, redrawn at every checkpoint
 
@@ -436,7 +436,13 @@ def _save_checkpoint(run, model, optimizer, scheduler, cfg, done, history, devic
     d.mkdir(exist_ok=True)
     atomic_write(d / "latest.pt", data)
     if cfg.snapshot_every and done % cfg.snapshot_every == 0:
-        atomic_write(d / f"epoch-{done:05d}.pt", data)
+        # Weights only (~70 MB for (g) instead of ~210 MB): a snapshot is for evaluating or
+        # reconstructing at that epoch (load_run), resuming always starts from latest.pt,
+        # whose Adam moments take two thirds of its size.
+        snapshot = {k: ck[k] for k in ("format", "format_version", "sdfprep_version", "epoch",
+                                       "config", "model")}
+        snapshot["weights_only"] = True
+        atomic_write(d / f"epoch-{done:05d}.pt", _torch_save_bytes(snapshot))
     _write_metrics(run, history)
     try:
         plot_loss_curve(history, run / "loss_curve.png")
