@@ -536,8 +536,12 @@ def _print_stats(s: dict) -> None:
               help="gsdf, DexYCB: the MANO model folder (MANO_RIGHT.pkl), so that the "
                    "annotation's hand_trans (wrist - J_0(betas)) is exact; without it "
                    "hand_trans is written as three nulls.")
+@click.option("--dexycb-root", type=click.Path(exists=True, file_okay=False), default=None,
+              help="gsdf, DexYCB: the DexYCB folder; the export then holds its original "
+                   "640 x 480 images with their camera and boxes, as gSDF's cocoify_dexycb "
+                   "writes them (default: sdfprep's 256 x 256 crop with the crop's camera).")
 def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from,
-               mano_root) -> None:
+               mano_root, dexycb_root) -> None:
     """Write a build in the layout existing AlignSDF / gSDF training code reads."""
     from sdfprep.export import export
 
@@ -548,6 +552,10 @@ def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from,
         if fmt != "gsdf":
             raise click.UsageError("--mano-root is used by --format gsdf only")
         kw["mano_root"] = mano_root
+    if dexycb_root is not None:
+        if fmt != "gsdf":
+            raise click.UsageError("--dexycb-root is used by --format gsdf only")
+        kw["dexycb_root"] = dexycb_root
     r = export(out_dir, to_dir, format=fmt, **kw)
     click.echo(f"exported {r['samples']} samples ({r['dataset']} {r['split']}) to {r['to_dir']}")
     if r.get("scale_factor"):

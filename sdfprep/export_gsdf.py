@@ -105,6 +105,11 @@ original, black outside the image), not the 640 x 480 original: ``fx``..``cy`` a
 crop's intrinsics (the shard's ``camera_intrinsics``) and ``bbox`` is gSDF's box mapped into
 the crop's pixels, so the geometry gSDF derives is consistent (parts of the box outside the
 crop are black). Do not point gSDF at the original DexYCB images with this annotation file.
+With ``dexycb_root`` (the DexYCB folder, ``$DEX_YCB_DIR``) the export is what gSDF's own
+``cocoify_dexycb.py`` writes instead: the original 640 x 480 colour files copied byte for
+byte to gSDF's paths, the original camera (``intrinsics/<serial>_640x480.yml``) as
+``fx``..``cy``, ``bbox`` in the original pixels, and the image LMDB's patch cut from the
+original (at full resolution: the crop holds 480 x 480 original pixels in 256 x 256).
 Object boxes come from the sampled points inside the object unless ``object_vertices`` is
 given (as in :func:`sdfprep.export.export_alignsdf`), which for DexYCB also moves
 ``obj_transform``'s origin by the box-centre error (a few mm). ``hand_trans`` needs the MANO
@@ -167,6 +172,10 @@ SPLIT_TAG = re.compile(r"[A-Za-z0-9.-]{1,64}")
 _PAD = 2
 #: Samples per LMDB write transaction.
 LMDB_COMMIT_EVERY = 64
+#: DexYCB's colour images: (width, height) pixels, the size its intrinsics files are for.
+DEXYCB_IMAGE_SIZE = (640, 480)
+#: Bound on one original DexYCB colour file read for the export (they are ~50-150 kB).
+DEXYCB_IMAGE_MAX_BYTES = 32 << 20
 
 
 @dataclass(frozen=True)
@@ -328,13 +337,16 @@ def project(K, points) -> np.ndarray:
                      K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]], axis=1)
 
 
-def dexycb_crop_bbox(extra: dict, corners_cam, joints_cam, where: str) -> np.ndarray:
+def dexycb_crop_bbox(extra: dict, corners_cam, joints_cam, where: str,
+                     crop: bool = True) -> np.ndarray:
     """gSDF's box of one DexYCB sample, in the pixels of sdfprep's embedded crop.
 
     The box is computed in the original 640 x 480 image as gSDF does (label ``joint_2d`` and
     the object corners projected with the full intrinsics; the joints projected when the
     label has no 2D joints), then mapped into the crop: crop pixel ``u`` samples original
     pixel ``crop_origin + u * crop_size / crop_out_size`` (pixel centres at integers).
+    ``crop=False``: the box in the original image's pixels (the export from the original
+    images, ``dexycb_root``).
     """
     try:
         K_full = np.asarray(extra["intrinsics_full"], np.float64).reshape(3, 3)
@@ -348,7 +360,7 @@ def dexycb_crop_bbox(extra: dict, corners_cam, joints_cam, where: str) -> np.nda
     if np.all(j2d == -1.0):
         j2d = project(K_full, joints_cam)
     full = gsdf_bbox(np.vstack([j2d, project(K_full, corners_cam)]))
-    out = np.concatenate([(full[:2] - origin) / a, full[2:] / a])
+    out = np.concatenate([(full[:2] - origin) / a, full[2:] / a]) if crop else full
     if not np.all(np.isfinite(out)) or a <= 0:
         raise DatasetError(f"{where}: DexYCB box is not finite")
     return out
@@ -389,15 +401,20 @@ def gsdf_patch(image, bbox, size: int = GSDF_IMAGE_SIZE) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(out, np.uint8)[:, :, ::-1])
 
 
-def _decode_rgb(jpg: bytes, where: str):
+def _decode_rgb(jpg: bytes, where: str, what: str = "embedded image", size=None):
+    """Decoded RGB PIL image; with ``size`` (width, height) checked from the header before
+    any pixel is decoded (a forged header cannot make it allocate)."""
     from PIL import Image, UnidentifiedImageError
 
     try:
         with Image.open(io.BytesIO(jpg)) as im:
+            if size is not None and im.size != tuple(size):
+                raise DatasetError(f"{where}: {what} is {im.size[0]} x {im.size[1]}, expected "
+                                   f"{size[0]} x {size[1]}")
             out = im.convert("RGB")
             out.load()
-    except (OSError, UnidentifiedImageError, ValueError) as exc:
-        raise DatasetError(f"{where}: embedded image is unreadable "
+    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
+        raise DatasetError(f"{where}: {what} is unreadable "
                            f"({type(exc).__name__}: {exc})") from exc
     return out
 
@@ -461,9 +478,9 @@ def _write_annotation(path: Path, images: list, ann_lines: Path, info: dict) -> 
 
 
 def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz: bool = True,
-                object_vertices=None, mano_root=None, split_tag: str | None = None,
-                map_size: int = 1 << 40, limit: int | None = None, progress=None,
-                overwrite: bool = False) -> dict:
+                object_vertices=None, mano_root=None, dexycb_root=None,
+                split_tag: str | None = None, map_size: int = 1 << 40,
+                limit: int | None = None, progress=None, overwrite: bool = False) -> dict:
     """Write a build as gSDF's dataset folder ``gSDF/datasets/<dataset>/`` (the module
     docstring lists every file and field).
 
@@ -490,6 +507,13 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     mano_root : path, optional
         MANO model file or folder (``MANO_RIGHT.pkl``): DexYCB ``hand_trans`` is then
         ``wrist - J_0(betas)``, else ``null``.
+    dexycb_root : path, optional
+        DexYCB builds: the DexYCB folder (``$DEX_YCB_DIR``). The images are then its original
+        640 x 480 colour files (copied byte for byte), ``fx``..``cy`` its original camera and
+        ``bbox`` in original pixels, as gSDF's ``cocoify_dexycb.py`` writes them; the image
+        LMDB holds gSDF's patch of the original. Default: sdfprep's embedded 256 x 256 crop
+        with the crop's camera (module docstring). Every original is checked to exist
+        before anything is written.
     split_tag : str, optional
         The ``<tag>`` of ``splits/<stage>_<tag>.json``, i.e. what follows ``train_`` /
         ``train_s0_`` in gSDF's ``trainset_3d_split``; default the number of samples.
@@ -512,10 +536,13 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     Raises
     ------
     ConfigError
-        Not an ObMan or DexYCB build, a bad ``split_tag``, a non-empty ``to_dir``.
+        Not an ObMan or DexYCB build, a bad ``split_tag``, a non-empty ``to_dir``,
+        ``dexycb_root`` for an ObMan build or not a directory.
     DatasetError
         Before anything is written: a sample id that is not 8 digits, a left hand (gSDF
-        reads right hands), DexYCB names gSDF's key cannot hold, two samples with one key.
+        reads right hands), DexYCB names gSDF's key cannot hold, two samples with one key,
+        an original image missing under ``dexycb_root``. While writing, also: an original
+        image that is unreadable or not 640 x 480.
         While writing: a path resolving outside ``to_dir``, a sample without an image
         (``images=True``), an unreadable image, DexYCB metadata without the crop geometry
         or the grasped object's id.
@@ -531,6 +558,17 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     if SPLIT_TAG.fullmatch(tag) is None:
         raise ConfigError(f"split_tag {tag!r}: letters, digits, '.' and '-' only (gSDF splits "
                           "the split name on '_')")
+    originals = None
+    if dexycb_root is not None:
+        if layout.dataset != "dexycb":
+            raise ConfigError("dexycb_root is for DexYCB builds; this build is "
+                              f"{layout.dataset!r}")
+        originals = Path(os.fspath(dexycb_root))
+        if not originals.is_dir():
+            raise ConfigError(f"dexycb_root {originals} is not a directory")
+        if not images:
+            log.warning("dexycb_root is unused with images=False, except for the camera and "
+                        "bbox, which refer to the original images")
     lmdb_mod = require("lmdb") if lmdb and layout.reads_sdf else None
     if not images:
         log.warning("images=False: no images are written; gSDF cannot load this export "
@@ -538,7 +576,7 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     to = Path(to_dir)
     reader = ShardReader(index.shard_paths)
     try:
-        keys = _checked_keys(index, reader, n, layout)  # everything checked before writing
+        keys = _checked_keys(index, reader, n, layout, originals)  # all checked before writing
         model = None
         if mano_root is not None and layout.dataset == "dexycb":
             from .mano import load_mano
@@ -551,7 +589,7 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
         to.mkdir(parents=True, exist_ok=True)
         result = _write(index, reader, layout, keys, to, images=images, lmdb_mod=lmdb_mod,
                         npz=npz, object_vertices=object_vertices, model=model, tag=tag,
-                        map_size=map_size, progress=progress)
+                        map_size=map_size, progress=progress, originals=originals)
     finally:
         reader.close()
     log.info("exported %d samples of %s %s to %s (gSDF layout, stage %s)", n, index.dataset,
@@ -559,9 +597,18 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     return result
 
 
-def _checked_keys(index, reader: ShardReader, n: int, layout: GsdfLayout) -> list:
+def original_image_path(dexycb_root: Path, extra: dict) -> Path:
+    """``<root>/<subject>/<sequence>/<serial>/color_<frame:06d>.jpg`` of a sample's
+    ``meta_json`` (names already checked by :func:`dexycb_key`: no separators, no dots)."""
+    return (Path(dexycb_root) / extra["subject"] / extra["sequence"] / extra["serial"]
+            / f"color_{int(extra['frame']):06d}.jpg")
+
+
+def _checked_keys(index, reader: ShardReader, n: int, layout: GsdfLayout,
+                  originals: Path | None = None) -> list:
     """The gSDF key of each of the first ``n`` samples, all checked (ids, sides, names,
-    uniqueness); DatasetError naming the shard otherwise."""
+    uniqueness, the original image under ``originals``); DatasetError naming the shard
+    otherwise."""
     keys, seen, warned = [], {}, False
     for i in range(n):
         k, row = int(index.shard[i]), int(index.row[i])
@@ -578,7 +625,11 @@ def _checked_keys(index, reader: ShardReader, n: int, layout: GsdfLayout) -> lis
         side = side.decode() if isinstance(side, bytes) else str(side)
         if side != "right":
             raise DatasetError(f"{where}: a {side} hand; gSDF reads right hands only")
-        key = sid if layout.dataset == "obman" else dexycb_key(reader.meta_json(k, row), where)
+        extra = reader.meta_json(k, row) if layout.dataset == "dexycb" else None
+        key = sid if layout.dataset == "obman" else dexycb_key(extra, where)
+        if originals is not None and not original_image_path(originals, extra).is_file():
+            raise DatasetError(f"{where}: original image {original_image_path(originals, extra)}"
+                               " not found (is dexycb_root the DexYCB folder of this build?)")
         if key in seen:
             raise DatasetError(f"{where}: gSDF key {key!r} is also sample {seen[key]!r}'s")
         seen[key] = sid
@@ -587,9 +638,9 @@ def _checked_keys(index, reader: ShardReader, n: int, layout: GsdfLayout) -> lis
 
 
 def _annotation(s: _Sample, m: dict, row: int, extra: dict, dataset: str, sid: str,
-                where: str, model) -> dict:
+                where: str, model, originals: bool = False) -> dict:
     """One sample's COCO annotation (gSDF's fields, camera frame, metres; see the module
-    docstring)."""
+    docstring); ``originals``: the camera and box of the original DexYCB image."""
     T = m["object_transform"][row].astype(np.float64)
     obj = object_pose(s, m["object_rotation"][row], T[:3, 3], dataset)
     ann = {"id": int(sid), "image_id": int(sid),
@@ -602,7 +653,10 @@ def _annotation(s: _Sample, m: dict, row: int, extra: dict, dataset: str, sid: s
         ann["bbox"] = list(OBMAN_BBOX)
         return ann
     K = m["camera_intrinsics"][row].astype(np.float64)
-    ann["bbox"] = _tolist(dexycb_crop_bbox(extra, obj["obj_corners_3d"], s.joints_cam, where))
+    ann["bbox"] = _tolist(dexycb_crop_bbox(extra, obj["obj_corners_3d"], s.joints_cam, where,
+                                           crop=not originals))
+    if originals:
+        K = np.asarray(extra["intrinsics_full"], np.float64).reshape(3, 3)
     ycb_id = extra.get("ycb_id")
     if isinstance(ycb_id, bool) or not isinstance(ycb_id, int) or not 1 <= ycb_id <= 21:
         raise DatasetError(f"{where}: DexYCB metadata has no grasped object id (1..21), got "
@@ -615,13 +669,15 @@ def _annotation(s: _Sample, m: dict, row: int, extra: dict, dataset: str, sid: s
 
 
 def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Path, *, images,
-           lmdb_mod, npz, object_vertices, model, tag, map_size, progress) -> dict:
+           lmdb_mod, npz, object_vertices, model, tag, map_size, progress,
+           originals: Path | None = None) -> dict:
     dataset, n = layout.dataset, len(keys)
     dbs = {}
     ann_tmp = _inside(to, to / (layout.annotation() + ".lines.tmp"))
     gsdf_images, ids = [], []
     info = {"description": "sdfprep export (format gsdf)", "dataset": dataset,
-            "sdfprep_split": index.split, "stage": layout.stage}
+            "sdfprep_split": index.split, "stage": layout.stage,
+            "images": "original" if originals is not None else "sdfprep crop"}
     try:
         if lmdb_mod is not None:
             for name in ("sdf_hand", "sdf_obj") + (("rgb",) if images else ()):
@@ -633,15 +689,19 @@ def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Path,
                 k, row = int(index.shard[i]), int(index.row[i])
                 where = f"{index.shard_paths[k]}: sample {sid}"
                 s = _Sample(reader, k, row, dataset, object_vertices, sid)
-                ann = _annotation(s, reader.meta(k), row, reader.meta_json(k, row), dataset,
-                                  sid, where, model)
+                extra = reader.meta_json(k, row)
+                ann = _annotation(s, reader.meta(k), row, extra, dataset, sid, where, model,
+                                  originals is not None)
                 lines.write(json.dumps(ann, separators=(",", ":")) + "\n")
                 gsdf_images.append({"id": int(sid), "file_name": key})
                 ids.append(sid)
                 _save_npz(_writable(to, layout.norm_npz(key)), offset=s.offset, scale=s.scale)
                 if layout.reads_sdf:
                     _write_sdf(s, to, layout, key, dbs, npz)
-                if images:
+                if images and originals is not None:
+                    _write_original_image(original_image_path(originals, extra), where, to,
+                                          layout, key, ann["bbox"], dbs)
+                elif images:
                     _write_image(reader, k, row, where, to, layout, key, ann["bbox"], dbs)
                 if progress is not None:
                     progress(i + 1, n)
@@ -692,5 +752,20 @@ def _write_image(reader: ShardReader, k: int, row: int, where: str, to: Path,
         dbs["rgb"].put(key, gsdf_patch(im, bbox))
 
 
+def _write_original_image(path: Path, where: str, to: Path, layout: GsdfLayout, key: str,
+                          bbox, dbs: dict) -> None:
+    """Copy an original DexYCB colour file (bounded read, checked to decode at 640 x 480)
+    and put gSDF's patch of it into the image LMDB."""
+    from ._files import read_bounded
+
+    jpg = read_bounded(path, DEXYCB_IMAGE_MAX_BYTES, "DexYCB colour image", DatasetError)
+    # 640 x 480: the size DexYCB's intrinsics (and so the annotation's camera) are for
+    im = _decode_rgb(jpg, where, f"original image {path}", DEXYCB_IMAGE_SIZE)
+    _atomic_write(_writable(to, layout.image(key)), jpg)
+    if "rgb" in dbs:
+        dbs["rgb"].put(key, gsdf_patch(im, bbox))
+
+
 __all__ = ["GsdfLayout", "box_corners", "dexycb_key", "export_gsdf", "gsdf_bbox",
-           "gsdf_layout", "gsdf_patch", "hand_trans", "object_pose", "project"]
+           "gsdf_layout", "gsdf_patch", "hand_trans", "object_pose", "original_image_path",
+           "project"]

@@ -261,9 +261,9 @@ def expected_object(raw, dataset):
             "obj_corners_3d": (R @ rest.T).T + origin}
 
 
-def expected_dexycb_bbox(raw, corners):
+def expected_dexycb_bbox(raw, corners, crop=True):
     """cocoify_dexycb's box (joint_2d and object corners projected with the original camera,
-    -10 / +20 px, process_bbox), mapped into the pixels of the embedded crop."""
+    -10 / +20 px, process_bbox), mapped into the pixels of the embedded crop (``crop``)."""
     meta = raw["meta"]
     K = np.array(meta["intrinsics_full"])
     c2 = np.stack([K[0, 0] * corners[:, 0] / corners[:, 2] + K[0, 2],
@@ -278,6 +278,8 @@ def expected_dexycb_bbox(raw, corners):
     elif w < h:
         w = h
     bbox = np.array([cx - w * 1.25 / 2, cy - h * 1.25 / 2, w * 1.25, h * 1.25])
+    if not crop:
+        return bbox
     a = meta["crop_size"] / meta["crop_out_size"]
     return np.concatenate([(bbox[:2] - np.array(meta["crop_origin"])) / a, bbox[2:] / a])
 
@@ -376,6 +378,90 @@ def test_dexycb_loads_as_gsdf_loads_it(dexycb_gsdf):
         patch = load_img_lmdb(s["lmdb"]["rgb"], s["id"]).astype(np.float64)
         ref = warp_patch(decode_bgr(r["image"]).astype(np.float64), bbox)
         assert np.abs(patch - ref).max() <= 1.0 + 1e-6  # uint8 rounding only
+
+
+def test_dexycb_from_the_original_images_is_what_cocoify_writes(dexycb_gsdf, tmp_path):
+    """``dexycb_root``: the original 640 x 480 files copied byte for byte to gSDF's paths, the
+    original camera, the box in original pixels (cocoify_dexycb's, re-derived here), the
+    image LMDB's patch cut from the original; every other field as in the crop export. The
+    crop export's patch shows the same picture (the crop is the original resampled)."""
+    build, crop_root, crop_result, tree = dexycb_gsdf
+    raw = raw_samples(build)
+    to = tmp_path / "dexycb"
+    result = export(build, to, format="gsdf", mano_root=tree.mano_root, dexycb_root=tree.root)
+    samples = gsdf_load(to, "dexycb", f"train_{result['gsdf_split']}")
+    crop = {s["id"]: s for s in gsdf_load(crop_root, "dexycb",
+                                          f"train_{crop_result['gsdf_split']}")}
+    assert len(samples) == 3 and {s["id"] for s in samples} == set(crop)
+    for s in samples:
+        r, c = raw[f"{s['aid']:08d}"], crop[s["id"]]
+        meta = r["meta"]
+        src = (tree.root / meta["subject"] / meta["sequence"] / meta["serial"]
+               / f"color_{meta['frame']:06d}.jpg")
+        assert s["img_path"].read_bytes() == src.read_bytes()
+        original = decode_bgr(src.read_bytes()).astype(np.float64)
+        assert original.shape == (480, 640, 3)
+        K = np.array(meta["intrinsics_full"])
+        assert (s["fx"], s["fy"], s["cx"], s["cy"]) == pytest.approx(
+            (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+        bbox = np.array(s["bbox"])
+        exp = expected_object(r, "dexycb")
+        np.testing.assert_allclose(bbox, expected_dexycb_bbox(r, exp["obj_corners_3d"],
+                                                              crop=False), atol=1e-6)
+        pts = np.concatenate([s["hand_joints_3d"], s["obj_corners_3d"]])
+        uv = np.stack([s["fx"] * pts[:, 0] / pts[:, 2] + s["cx"],
+                       s["fy"] * pts[:, 1] / pts[:, 2] + s["cy"]], 1)
+        assert np.all(uv >= bbox[:2]) and np.all(uv <= bbox[:2] + bbox[2:])
+        patch = load_img_lmdb(s["lmdb"]["rgb"], s["id"]).astype(np.float64)
+        assert np.abs(patch - warp_patch(original, bbox)).max() <= 1.0 + 1e-6
+        # the crop export cut the same region from the crop: the same picture, blurred
+        c_patch = load_img_lmdb(c["lmdb"]["rgb"], s["id"]).astype(np.float64)
+        assert np.abs(patch - c_patch).mean() <= 3.0  # measured ~1.0; 8 rows off: ~11
+        for f in ("hand_joints_3d", "hand_poses", "hand_shapes", "hand_trans", "obj_transform",
+                  "obj_corners_3d", "sdf_scale", "sdf_offset"):
+            np.testing.assert_array_equal(s[f], c[f], err_msg=f)
+        _check_sdf(s, r, s["id"])
+    coco = json.loads((to / f"dexycb_{result['stage']}.json").read_text())
+    assert coco["info"]["images"] == "original"
+
+
+def test_dexycb_original_images_missing_or_wrong_are_refused(dexycb_gsdf, obman_gsdf,
+                                                              tmp_path):
+    """A root without the build's images: DatasetError before anything is written; an
+    original of the wrong size (the camera would not fit it): DatasetError; an ObMan build
+    or a file as the root: ConfigError; the CLI passes the flag to gsdf only."""
+    from click.testing import CliRunner
+    from PIL import Image
+    from sdfprep.cli.main import cli
+
+    build, _, result, tree = dexycb_gsdf
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(DatasetError, match="not found"):
+        export(build, tmp_path / "a", format="gsdf", dexycb_root=empty)
+    assert not (tmp_path / "a").exists()
+    small = tmp_path / "small"
+    for meta in (r["meta"] for r in raw_samples(build).values()):
+        d = small / meta["subject"] / meta["sequence"] / meta["serial"]
+        d.mkdir(parents=True, exist_ok=True)
+        Image.new("RGB", (320, 240)).save(d / f"color_{meta['frame']:06d}.jpg")
+    with pytest.raises(DatasetError, match="320 x 240"):
+        export(build, tmp_path / "b", format="gsdf", dexycb_root=small)
+    with pytest.raises(ConfigError, match="DexYCB builds"):
+        export(obman_gsdf[0], tmp_path / "c", format="gsdf", dexycb_root=tree.root)
+    with pytest.raises(ConfigError, match="not a directory"):
+        export(build, tmp_path / "d", format="gsdf", dexycb_root=tree.root / "nothing")
+    runner = CliRunner()
+    res = runner.invoke(cli, ["export", str(build), "--format", "gsdf", "--no-images",
+                              "--to", str(tmp_path / "e"), "--dexycb-root", str(tree.root)])
+    assert res.exit_code == 0, res.output
+    coco = json.loads((tmp_path / "e" / f"dexycb_{result['stage']}.json").read_text())
+    K = np.array(raw_samples(build)[f"{coco['annotations'][0]['id']:08d}"]["meta"]
+                 ["intrinsics_full"])
+    assert coco["annotations"][0]["fx"] == pytest.approx(K[0, 0])
+    res = runner.invoke(cli, ["export", str(build), "--to", str(tmp_path / "f"),
+                              "--dexycb-root", str(tree.root)])
+    assert res.exit_code == 2 and "--format gsdf only" in res.output
 
 
 def test_patch_is_gsdfs_warp():
