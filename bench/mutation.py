@@ -56,6 +56,7 @@ MODULES: dict[str, list[str]] = {
     "mano/forward": ["tests/test_mano.py"],
     "mano/topology": ["tests/test_mano.py", "tests/test_mano_wrist_cap.py"],
     "datasets/dexycb/splits": [
+        "tests/test_dexycb_split_files_mutants.py",
         "tests/test_dexycb_splits.py",
         "tests/hostile/test_yaml.py",
         "tests/hostile/test_dexycb_names.py",

@@ -303,7 +303,9 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
         ("contains_point", "if np.any(p < v.min(axis=0)) or np.any(p >= v.max(axis=0)):",
          "differs on the box's boundary only: there a point is on or outside the surface"),
         ("contains_point", "if len(single.sign_faces) == 1:",
-         "one triangle's winding number has magnitude <= 1/2: False either way"),
+         "one triangle's winding number has magnitude <= 1/2, and with no sign face (a "
+         "doubled Moebius strip, test_geometry_contact_mutants.py) the sum is empty, 0: "
+         "False either way"),
         ("contains_point", "return bool(abs(w) >= WINDING_INSIDE_THRESHOLD)",
          "|w| = 1/2 exactly only on the surface (measure zero)"),
         ("vertex_vertex_distance",
@@ -805,5 +807,13 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
         ("load_yaml", "_check_yaml_events(yaml.parse(text, ), path, what)",
          "parsing builds no object: the default loader's parser gives the same events"),
         ("load_yaml", 'text = data.decode("UTF-8")', "codec names are case-insensitive"),
+    ] + [
+        ("read_sequence_meta", f"meta = load_yaml(path, {arg})",
+         "`what` only names the file in messages")
+        for arg in ("None", "", '"XXsequence meta.ymlXX"', '"SEQUENCE META.YML"')
+    ] + [
+        ("build_split_index", "break",
+         "every split's sequence_ind ascends (`_seqs` and `range` in `_DEFINITIONS`, the only "
+         "source of `d`): once q >= len(seqs) so is every later q, which `continue` skips too"),
     ],
 }
