@@ -144,7 +144,8 @@ class MeshSDF:
         self.twins = self.single.report
         sv, sf = self.single.vertices, self.single.sign_faces
         if len(sf) == 0:
-            # Not met in practice (the outermost faces are always seen and kept); it used to
+            # Not met in the datasets, but it can be built (a doubled Moebius strip whose
+            # visibility votes cancel, tests/test_geometry_contact_mutants.py); it used to
             # surface as an IndexError from the topology of an empty mesh.
             raise MeshError(f"{name}: the twin reduction left no face to compute signs from "
                             f"({self.twins})")

@@ -20,10 +20,13 @@ from the *visible* surface, whose normals it turns towards the camera.
 4. **What an outside viewer sees** decides each patch's flip: orthographic rays from
    ``TWIN_VIEWS`` directions (the double-sided test's camera set-up at a lower resolution)
    vote, per first hit, for the side of the triangle they meet (pixel counts, so votes are
-   area weighted). A patch turns its majority-seen side outwards. A patch no ray reaches
-   keeps the winding of its fixed triangles; if it has none, a closed patch is turned to
-   positive volume, and an open patch of free triangles (an internal doubled wall) is left
-   out of the sign mesh: both copies together added nothing to the soup's winding number.
+   area weighted). A patch turns its majority-seen side outwards. A patch whose votes
+   give no majority (none reaches it, or they tie) keeps the winding of its fixed
+   triangles; if it has none, a closed patch is turned to positive volume, and an open
+   patch of free triangles (an internal doubled wall; also a doubled sheet whose sides are
+   seen equally, or a doubled Moebius strip, which has no outward side, whose votes cancel)
+   is left out of the sign mesh: both copies together added nothing to the soup's winding
+   number. A mesh can therefore lose every sign face (``MeshSDF`` then raises MeshError).
    Fixed triangles follow their patch's decision too, so a flipped face inside a patch is
    corrected; a clean, consistently oriented mesh without twins is returned as it is.
 
@@ -67,8 +70,8 @@ class TwinReport:
         Triangles of the single-sided mesh whose winding differs from the stored winding of
         the set's first copy (free sets turned outwards, flipped faces corrected).
     dropped_faces : int
-        Triangles of free sets left out of the sign mesh (an open patch no outside ray
-        reaches and nothing else orients).
+        Triangles of free sets left out of the sign mesh (an open patch whose visibility
+        votes give no majority, none reaching it or a tie, and that nothing else orients).
     sheet_faces : int
         Triangles the visibility rays saw from both sides.
     patches : int
@@ -280,8 +283,9 @@ def _orient_patches(v, faces, free, adjacency, views, resolution):
     closed_left = (decision == 0) & ~patch_open
     decision[closed_left] = np.where(patch_volume[closed_left] < 0, -1, 1)
     orientation = (decision[patch] * rel).astype(np.int64)
-    # A patch still undecided is open and unseen: its fixed faces keep their winding, its
-    # free faces (both copies cancelled in the soup) are left out.
+    # A patch still undecided is open, unseen or seen equally from both sides: its fixed
+    # faces keep their winding, its free faces (both copies cancelled in the soup) are
+    # left out.
     still = decision[patch] == 0
     orientation[still & ~free] = 1
     orientation[still & free] = 0
