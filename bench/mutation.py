@@ -72,7 +72,7 @@ MODULES: dict[str, list[str]] = {
         "tests/test_geometry_twins.py::test_distances_on_slivers_are_exact",
         "tests/test_geometry_twins.py::test_float32_search_is_not_enough_on_slivers",
     ],
-    "geometry/twins": ["tests/test_geometry_twins.py"],
+    "geometry/twins": ["tests/test_geometry_twins.py", "tests/test_geometry_twins_mutants.py"],
     "filters": ["tests/test_filters.py"],
 }
 

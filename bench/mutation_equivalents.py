@@ -19,6 +19,33 @@ _SIDES_DTYPE = ("the sides are +-1 (0 unseen) in any integer or float dtype, and
                 "with each other")
 _SIDE_LABELS = ("the sides are only compared with each other and with 0 (unseen): any two "
                 "distinct non-zero labels work")
+# geometry/twins
+_NEG_RESHAPE = "numpy infers any negative reshape dimension like -1"
+_NO_TIES = ("`first` holds distinct indices (one per distinct row): no ties, every sort kind "
+            "gives the same order")
+_INT_FACES = ("faces are integer indices (the contract; MeshSDF, contact and pictures pass "
+              "as_mesh_arrays' int64): numpy indexes alike with any integer dtype and the "
+              "result takes inverse's int64")
+_HALF_EDGES = ("an unstable sort may list an edge's two half-edges the other way round: the "
+               "pair (f1, f2) swapped, which the undirected graphs of _orient_patches and the "
+               "symmetric `same` do not see; groups and open faces are the same sets")
+_ONES = ("the entries only mark edges: connected_components reads the sparsity pattern, and "
+         "no (row, column) repeats (two faces share at most one edge; twins are merged), so "
+         "no int8 sum can wrap")
+_WEAK = ("connection='weak' (the default) gives a directed graph the components of the "
+         "undirected one: the same patches and cover sheets")
+_PATCH_LABELS = ("connected_components numbers the patches 0 .. n_p - 1 and every label occurs "
+                 "in `patch`: the bincount has n_p entries anyway")
+_REL = "rel is +-1: x / rel == x * rel exactly"
+_DECISION_SIGN = ("only the sign of a non-zero decision is read afterwards (orientation != 0 "
+                  "keeps, < 0 flips)")
+_BACKEND = ('_make_caster treats every backend name but "open3d" and "embree" as "auto" '
+            "(Embree, else open3d)")
+_COUNTS = ("pixel counts are small integers, exact in float64, and only subtracted and "
+           "compared with 0")
+_ARANGE = "adding 0.5 makes the integer range float64: the same values"
+_IDS = ("both casters return signed triangle ids, -1 for a miss (embreex int32, open3d "
+        "int64): the same mask and indices")
 
 EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
     "mano/forward": [
@@ -815,5 +842,139 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
         ("build_split_index", "break",
          "every split's sequence_ind ascends (`_seqs` and `range` in `_DEFINITIONS`, the only "
          "source of `d`): once q >= len(seqs) so is every later q, which `continue` skips too"),
+    ],
+    "geometry/twins": [
+        # weld_positions
+        ("weld_positions", "rows = v.view(np.dtype((np.void, v.dtype.itemsize * 3))).reshape(None)",
+         "reshape(None) keeps the (V, 1) shape of the void view; np.unique without an axis "
+         "flattens it: the same rows and first indices, and the inverse is flattened by "
+         "reshape(-1) below"),
+        ("weld_positions", "rows = v.view(np.dtype((np.void, v.dtype.itemsize * 3))).reshape(-2)",
+         _NEG_RESHAPE),
+        ("weld_positions", "order = np.argsort(first, kind=None)",
+         _NO_TIES),
+        ("weld_positions", "order = np.argsort(first, )",
+         _NO_TIES),
+        ("weld_positions", 'order = np.argsort(first, kind="STABLE")',
+         _NO_TIES),
+        ("weld_positions", "return v[first[order]], rank[inverse.reshape(None)].astype(np.int64)",
+         "np.unique of the 1-D `rows` returns a 1-D inverse: reshape(None) keeps it"),
+        ("weld_positions", "return v[first[order]], rank[inverse.reshape(-2)].astype(np.int64)",
+         _NEG_RESHAPE),
+        # single_sided
+        ("single_sided", "fw = inverse[np.asarray(faces, None)]",
+         _INT_FACES),
+        ("single_sided", "fw = inverse[np.asarray(faces, )]",
+         _INT_FACES),
+        ("single_sided", "s = np.sort(fw[good], )",
+         "np.sort's default axis is the last: the rows of the 2-D array"),
+        ("single_sided", "if n_v <= _SCALAR_KEY_MAX_VERTICES:",
+         "at n_v = 2,000,000 exactly the scalar key (a n + b) n + c < n^3 = 8e18 < 2^63 is exact "
+         "and orders the triples like the rows: both branches give the same sets, representatives "
+         "and order (test_row_keys_give_the_scalar_keys_sets)"),
+        ("single_sided", "group = group.reshape(None)",
+         "np.unique's inverse of the 1-D key (or of the rows with axis=0) is 1-D already: "
+         "reshape(None) keeps it"),
+        ("single_sided", "group = group.reshape(-2)", _NEG_RESHAPE),
+        ("single_sided", "n_even = np.bincount(group, weights=even, "
+         "minlength=len(first)).astype(None)",
+         "float64 counts of at most F faces are exact and only compared with 0 and `counts`"),
+        ("single_sided", "n_even = np.bincount(group, weights=even, ).astype(np.int64)",
+         "every set label 0 .. len(first) - 1 occurs in `group`: the bincount has len(first) "
+         "entries anyway"),
+        ("single_sided", "flip = orientation[keep] <= 0",
+         "kept orientations are non-zero (keep = orientation != 0)"),
+        ("single_sided", "flip = orientation[keep] < 1",
+         "kept orientations are -1 or +1: < 1 and < 0 agree"),
+        # _manifold_pairs
+        ("_manifold_pairs", "a = faces.reshape(-2)", _NEG_RESHAPE),
+        ("_manifold_pairs", "b = faces[:, [1, 2, 0]].reshape(-2)", _NEG_RESHAPE),
+        ("_manifold_pairs", "und = np.minimum(a, b) * n_v - np.maximum(a, b)",
+         "a n_v - b is still one-to-one on 0 <= a <= b < n_v (|b - b'| < n_v), only ordered "
+         "otherwise; the keys are only grouped"),
+        ("_manifold_pairs", "order = np.argsort(und, kind=None)",
+         _HALF_EDGES),
+        ("_manifold_pairs", "order = np.argsort(und, )",
+         _HALF_EDGES),
+        ("_manifold_pairs", 'order = np.argsort(und, kind="STABLE")',
+         _HALF_EDGES),
+        # _orient_patches
+        ("_orient_patches", "ones = np.ones(len(r), None)",
+         _ONES),
+        ("_orient_patches", "ones = np.ones(len(r), )",
+         _ONES),
+        # one entry per mutant: the two connected_components calls give the same texts
+        ("_orient_patches", "directed=None)", _WEAK),
+        ("_orient_patches", ")", _WEAK),
+        ("_orient_patches", "_, cover = connected_components(coo_matrix((ones, (r, c)), shape=(3 "
+         "* n_f,) * 2),",
+         "the n_f extra nodes are isolated: the components of the first 2 n_f nodes are the same "
+         "sets, and only labels of nodes < n_f are compared, for equality"),
+        ("_orient_patches", "directed=True)", _WEAK),
+        ("_orient_patches", "directed=None)", _WEAK),
+        ("_orient_patches", ")", _WEAK),
+        ("_orient_patches", "directed=True)", _WEAK),
+        ("_orient_patches", "seen = (front - back) / rel",
+         "rel is +-1: x / rel == x * rel exactly (float weights either way)"),
+        ("_orient_patches", "patch_vote = np.bincount(patch, weights=seen, )", _PATCH_LABELS),
+        ("_orient_patches", "fixed_vote = np.bincount(patch, weights=np.where(free, 0, rel), )",
+         _PATCH_LABELS),
+        ("_orient_patches", 'vol = np.einsum("ij,ij->i", a, np.cross(b, d)) / rel', _REL),
+        ("_orient_patches", 'vol = np.einsum("IJ,IJ->I", a, np.cross(b, d)) * rel',
+         "einsum subscripts renamed consistently"),
+        ("_orient_patches", "patch_volume = np.bincount(patch, weights=vol, )", _PATCH_LABELS),
+        ("_orient_patches", "patch_open = np.bincount(patch, weights=open_face, ) > 0",
+         _PATCH_LABELS),
+        ("_orient_patches", "decision[closed_left] = np.where(patch_volume[closed_left] < 0, -2, "
+         "1)",
+         _DECISION_SIGN),
+        ("_orient_patches", "decision[closed_left] = np.where(patch_volume[closed_left] < 0, -1, "
+         "2)",
+         _DECISION_SIGN),
+        ("_orient_patches", "orientation = (decision[patch] * rel).astype(None)",
+         "float64 -1 / 0 / +1: single_sided only compares the orientation with 0"),
+        ("_orient_patches", "orientation = (decision[patch] / rel).astype(np.int64)", _REL),
+        ("_orient_patches", "orientation[still & ~free] = 2",
+         "2 is kept (!= 0) and not flipped (not < 0), like 1"),
+        # _visibility
+        ("_visibility", "caster = _make_caster(None, vn, faces, robust=True)  # Embree, else "
+         "open3d",
+         _BACKEND),
+        ("_visibility", 'caster = _make_caster("auto", vn, faces, )  # Embree, else open3d',
+         "robust=True is _make_caster's default"),
+        ("_visibility", 'caster = _make_caster("XXautoXX", vn, faces, robust=True)  # Embree, '
+         "else open3d",
+         _BACKEND),
+        ("_visibility", 'caster = _make_caster("AUTO", vn, faces, robust=True)  # Embree, else '
+         "open3d",
+         _BACKEND),
+        ("_visibility", "front = np.zeros(n_f, None)",
+         _COUNTS),
+        ("_visibility", "front = np.zeros(n_f, )",
+         _COUNTS),
+        ("_visibility", "back = np.zeros(n_f, None)",
+         _COUNTS),
+        ("_visibility", "back = np.zeros(n_f, )",
+         _COUNTS),
+        ("_visibility", "pix = (np.arange(resolution, dtype=None) + 0.5) / resolution * 2.0 - 1.0",
+         _ARANGE),
+        ("_visibility", "pix = (np.arange(resolution, ) + 0.5) / resolution * 2.0 - 1.0",
+         _ARANGE),
+        ("_visibility", "break",
+         "unreachable: a normalised mesh lies inside the unit sphere, so every pixel window is "
+         "non-empty and view_ray_origins never returns None here"),
+        ("_visibility", "with_uv=False), None)",
+         _IDS),
+        ("_visibility", "with_uv=False), )",
+         _IDS),
+        ("_visibility", "with_uv=None), np.int64)",
+         "None is falsy: the triangles only, as with False"),
+        ("_visibility", "hits = np.asarray(caster.first_hits(origins, "
+         "direction.astype(None)[None, :],",
+         "both casters convert the direction to float32 themselves"),
+        ("_visibility", "counted = np.abs(cos) > DOUBLE_SIDED_GRAZING_COS",
+         "differs only when |cos| equals 1e-3 exactly (a tie)"),
+        ("_visibility", "facing = counted & (cos <= 0)",
+         "cos = 0 is never counted (|cos| >= 1e-3 is required): the same front hits"),
     ],
 }
