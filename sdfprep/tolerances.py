@@ -18,6 +18,16 @@ SIGN_CONVENTION = "negative_inside"
 #: degenerate: they have no reliable normal and are ignored by orientation tests.
 DEGENERATE_AREA_REL = 1e-14
 
+# ---------------------------------------------------------------- distances
+#: Triangles of quality (height / longest edge) below this are also searched as their three
+#: edges (segments). libigl's closest point on a triangle goes through barycentric coordinates
+#: whose float64 error grows like 1/quality^2; measured worst errors, in units of the
+#: triangle's length, for points within 1e-9..1e-5 of it: quality 1e-3: 4e-13, 1e-4: 4e-10,
+#: 1e-5: 2e-7, 1e-6: 2e-5, 1e-7: 1e-3, 1e-8: 3e-2 (always too far: the point it returns is on
+#: the triangle). Every point of a triangle lies within its height of an edge, and a segment's
+#: closest point is well conditioned, so the nearer of the two answers is right to ~height.
+SLIVER_QUALITY = 1e-3
+
 # ---------------------------------------------------------------- signing
 #: Inside means generalised winding number > this value (closed meshes: an integer >= 1).
 WINDING_INSIDE_THRESHOLD = 0.5

@@ -203,6 +203,94 @@ def test_certified_distance_far_from_the_origin():
     assert t0.dtype == np.int64 and d0.dtype == np.float64
 
 
+#: A flat sliver (height 1.8e-8, length 1.6) and a point 1.4e-6 from it, from the hypothesis
+#: test of test_geometry_twins.py (seed=2178, quality_exp=-9): libigl's closest point is
+#: 2.1e-8 too far there. The exact distance: rational arithmetic on these float64 values.
+SLIVER = np.array([[-0.6317976013467195, 0.045637482864022916, -0.543610438550719],
+                   [0.9547054692429131, 0.5202592062972824, -0.49908639510500863],
+                   [0.7263220237797474, 0.45193551710467134, -0.5054957906033729]])
+SLIVER_POINT = np.array([0.7263207638076455, 0.45193366565022824, -0.505495769006296])
+SLIVER_DISTANCE = 1.414218423363147e-06
+
+
+def exact_segment_distance_sq(p, a, b):
+    """Squared distance from p to the segment ab in rational arithmetic."""
+    from fractions import Fraction
+
+    p, a, b = ([Fraction(float(x)) for x in y] for y in (p, a, b))
+    ab = [b[i] - a[i] for i in range(3)]
+    t = sum((p[i] - a[i]) * ab[i] for i in range(3)) / sum(x * x for x in ab)
+    t = min(max(t, Fraction(0)), Fraction(1))
+    return sum((p[i] - a[i] - t * ab[i]) ** 2 for i in range(3))
+
+
+#: A point 9.7e-9 from SLIVER's first edge, where libigl's closest point is 0.043 away.
+NEAR_EDGE = np.array([-0.31685605596314, 0.13985609233063823, -0.5347718399724062])
+NEAR_EDGE_DISTANCE = 9.73965242132428e-09
+
+
+def test_certified_distance_on_a_flat_sliver_is_right():
+    """libigl's closest point on a flat sliver (quality 1.1e-8) is far off near it; sdfprep
+    also searches the sliver's edges, so it finds the right distance, in every vertex order
+    (the correcting edge in each place), and returns the closest point it measured."""
+    f = np.array([[0, 1, 2]])
+    edge = min(exact_segment_distance_sq(SLIVER_POINT, SLIVER[i], SLIVER[(i + 1) % 3])
+               for i in range(3))
+    # every point of the triangle is within its height (1.8e-8) of an edge
+    assert SLIVER_DISTANCE <= float(edge) ** 0.5 <= SLIVER_DISTANCE + 1.9e-8
+    bound = 1e-6 * SLIVER_DISTANCE + 1e-10 * np.ptp(SLIVER)  # the sliver test's; measured 2e-12
+    for face in ([0, 1, 2], [1, 2, 0], [2, 0, 1]):
+        d, t, c = CertifiedDistance(SLIVER, np.array([face])).query(SLIVER_POINT[None])
+        assert abs(d[0] - SLIVER_DISTANCE) <= bound and t[0] == 0
+        np.testing.assert_allclose(np.linalg.norm(c[0] - SLIVER_POINT), d[0], rtol=1e-9)
+    sq, _, _ = igl.point_mesh_squared_distance(SLIVER_POINT[None], SLIVER, f)
+    assert np.sqrt(sq[0]) - SLIVER_DISTANCE > 1e-8  # what the edges correct (libigl 2.6.3)
+    sq, _, _ = igl.point_mesh_squared_distance(NEAR_EDGE[None], SLIVER, f)
+    assert np.sqrt(sq[0]) > 0.04
+    d, _, _ = CertifiedDistance(SLIVER, f).query(NEAR_EDGE[None])
+    assert abs(d[0] - NEAR_EDGE_DISTANCE) <= 1e-6 * NEAR_EDGE_DISTANCE + 1e-10 * np.ptp(SLIVER)
+
+
+def test_a_sliver_too_far_for_libigl_is_still_found():
+    """With a second triangle 0.01 from the point, libigl's search returns that one (its
+    distance to the sliver comes out as 0.043); sdfprep returns the sliver and 9.7e-9."""
+    n = np.cross(SLIVER[1] - SLIVER[0], SLIVER[2] - SLIVER[0])
+    n /= np.linalg.norm(n)
+    other = NEAR_EDGE + 0.01 * n + np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]])
+    v = np.vstack([SLIVER, other])
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    assert np.linalg.norm(other[0] - NEAR_EDGE) < 0.011  # its corner is 0.01 away
+    sq, tri, _ = igl.point_mesh_squared_distance(NEAR_EDGE[None], v, f)
+    assert tri[0] == 1 and np.sqrt(sq[0]) > 1e-3  # libigl misses the sliver
+    d, t, c = CertifiedDistance(v, f).query(NEAR_EDGE[None])
+    assert t[0] == 0
+    assert abs(d[0] - NEAR_EDGE_DISTANCE) <= 1e-6 * NEAR_EDGE_DISTANCE + 1e-10 * np.ptp(v)
+
+
+def test_sliver_edges_are_the_edges_of_thin_triangles_once():
+    """Quality = 2 area / longest edge^2 below SLIVER_QUALITY (1e-3), zero-area and point
+    triangles included; each undirected edge once, owned by its first sliver."""
+    from sdfprep.geometry.distance import sliver_edges
+    from sdfprep.tolerances import SLIVER_QUALITY
+
+    h_in, h_out = 0.9e-3, 1.1e-3  # heights of triangles of base 1 (quality = height)
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, h_in, 0], [0.5, h_out, 0], [0.5, 0, 0],
+                  [2, 2, 2], [0.3, -h_in, 0]])
+    f = np.array([[0, 1, 2],   # sliver
+                  [0, 1, 3],   # just above the threshold: not a sliver
+                  [1, 0, 6],   # sliver sharing edge 0-1 with the first (owned by face 0)
+                  [0, 4, 1],   # zero area (collinear)
+                  [5, 5, 5]])  # a point
+    assert SLIVER_QUALITY == 1e-3
+    edges, owner = sliver_edges(v, f)
+    want = [((0, 1), 0), ((1, 2), 0), ((0, 2), 0), ((0, 6), 2), ((1, 6), 2), ((0, 4), 3),
+            ((1, 4), 3), ((5, 5), 4)]
+    assert [(tuple(e), int(o)) for e, o in zip(edges.tolist(), owner, strict=True)] == want
+    assert edges.dtype == np.int64 and owner.dtype == np.int64
+    e0, o0 = sliver_edges(v, f[[1]])
+    assert e0.shape == (0, 2) and o0.shape == (0,)
+
+
 def test_certified_distance_of_float32_input_is_computed_in_float64():
     """float32 vertices and points: the same as their float64 values (the shift to the mesh's
     frame is made in float64: -1e-7 - 0.5 in float32 is off by 3e-8)."""
