@@ -460,6 +460,16 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
                      for tail in ("np.int64).reshape(None)", "None).reshape(-1)",
                                   ").reshape(-1)", "np.int64).reshape(-2)"))
     ] + [
+        ("CertifiedDistance.query", "closer = esq <= sq",
+         "a tie is the same distance, and the edge's owner triangle holds that edge's point, so "
+         "it is a nearest triangle too and the point a closest point"),
+        ("_sliver_edges",
+         'longest2 = np.max([np.einsum("IJ,IJ->I", x, x) for x in (b - a, c - b, a - c)], '
+         'axis=0)', "einsum subscripts renamed consistently"),
+        ("_sliver_edges",
+         "pairs = np.sort(f[sliver][:, [[0, 1], [1, 2], [2, 0]]].reshape(-2, 2))  # along "
+         "each row", "numpy infers any negative reshape dimension like -1"),
+    ] + [
         ("TriangleScene.distance", 'closest = ans["points"].numpy().astype(None) + self.origin',
          "astype(None) is astype(float64)"),
         ("TriangleScene._threads",

@@ -268,27 +268,41 @@ def test_a_sliver_too_far_for_libigl_is_still_found():
 
 
 def test_sliver_edges_are_the_edges_of_thin_triangles_once():
-    """Quality = 2 area / longest edge^2 below SLIVER_QUALITY (1e-3), zero-area and point
-    triangles included; each undirected edge once, owned by its first sliver."""
-    from sdfprep.geometry.distance import sliver_edges
+    """Quality = 2 area / longest edge^2 below SLIVER_QUALITY (1e-3; exactly 1e-3 is not a
+    sliver), whatever the triangle's size and position; zero-area and point triangles
+    included, without a floating-point warning; each undirected edge once, owned by its first
+    sliver."""
+    import warnings
+
+    from sdfprep.geometry.distance import _sliver_edges
     from sdfprep.tolerances import SLIVER_QUALITY
 
-    h_in, h_out = 0.9e-3, 1.1e-3  # heights of triangles of base 1 (quality = height)
-    v = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, h_in, 0], [0.5, h_out, 0], [0.5, 0, 0],
-                  [2, 2, 2], [0.3, -h_in, 0]])
+    assert SLIVER_QUALITY == 1e-3
+    base = 2.0  # quality = height / base for these triangles (the base is the longest edge)
+    o = np.array([5.0, -3.0, 1.0])  # off the origin: edge vectors are differences
+    v = o + np.array([[0.0, 0, 0], [base, 0, 0], [1.0, 0.9e-3 * base, 0],
+                      [1.0, 1.1e-3 * base, 0], [1.0, 0, 0], [9, 9, 9], [0.6, -0.9e-3 * base, 0],
+                      [20, 20, 20], [20.001, 20, 20], [20, 20.001, 20]])
+    w = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1e-3, 0]])  # quality exactly 1e-3 in float64
+    v = np.vstack([v, w])
     f = np.array([[0, 1, 2],   # sliver
                   [0, 1, 3],   # just above the threshold: not a sliver
                   [1, 0, 6],   # sliver sharing edge 0-1 with the first (owned by face 0)
                   [0, 4, 1],   # zero area (collinear)
-                  [5, 5, 5]])  # a point
-    assert SLIVER_QUALITY == 1e-3
-    edges, owner = sliver_edges(v, f)
+                  [5, 5, 5],   # a point
+                  [7, 8, 9],   # tiny and well shaped: not a sliver
+                  [10, 11, 12]])  # at the threshold: not a sliver
+    assert np.linalg.norm(np.cross(w[1] - w[0], w[2] - w[0])) / 1.0 == SLIVER_QUALITY
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        edges, owner = _sliver_edges(v, f)
     want = [((0, 1), 0), ((1, 2), 0), ((0, 2), 0), ((0, 6), 2), ((1, 6), 2), ((0, 4), 3),
             ((1, 4), 3), ((5, 5), 4)]
     assert [(tuple(e), int(o)) for e, o in zip(edges.tolist(), owner, strict=True)] == want
     assert edges.dtype == np.int64 and owner.dtype == np.int64
-    e0, o0 = sliver_edges(v, f[[1]])
+    e0, o0 = _sliver_edges(v, f[[1, 5, 6]])
     assert e0.shape == (0, 2) and o0.shape == (0,)
+    assert e0.dtype == np.int64 and o0.dtype == np.int64
 
 
 def test_certified_distance_of_float32_input_is_computed_in_float64():

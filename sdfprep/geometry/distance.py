@@ -150,34 +150,30 @@ def spatial_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
     return np.argsort(code)
 
 
-def sliver_edges(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _sliver_edges(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The edges of a mesh's slivers: triangles of quality (height over the longest edge,
     ``2 area / longest^2``) below :data:`~sdfprep.tolerances.SLIVER_QUALITY`, zero-area ones
     included.
 
     Parameters
     ----------
-    vertices : (V, 3) float64
-    faces : (F, 3) int64
+    v : (V, 3) float64
+    f : (F, 3) int64
 
     Returns
     -------
     edges : (E, 2) int64
         Each undirected edge once (smaller vertex index first), in order of first occurrence.
     owner : (E,) int64
-        A triangle (index into ``faces``) the edge belongs to: the first sliver that has it.
+        A triangle (index into ``f``) the edge belongs to: the first sliver that has it.
     """
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64)
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     longest2 = np.max([np.einsum("ij,ij->i", x, x) for x in (b - a, c - b, a - c)], axis=0)
     twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore"):  # 0 / 0 for a triangle that is a point
         quality = twice_area / longest2
     sliver = np.flatnonzero(~(quality >= SLIVER_QUALITY))  # NaN (a point) is a sliver
-    if len(sliver) == 0:
-        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-    pairs = np.sort(f[sliver][:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    pairs = np.sort(f[sliver][:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2))  # along each row
     _, first = np.unique(pairs, axis=0, return_index=True)
     first = np.sort(first)
     return pairs[first], np.repeat(sliver, 3)[first]
@@ -208,7 +204,7 @@ class CertifiedDistance:
         # Slivers are searched as their edges too (tolerances.SLIVER_QUALITY): libigl's
         # closest point on a flat triangle can be far off, and a sliver whose distance comes
         # out too large is not even found.
-        self._edges, self._edge_owner = sliver_edges(self._v, self._f)
+        self._edges, self._edge_owner = _sliver_edges(self._v, self._f)
         self._edge_tree = None
         if len(self._edges):
             self._edge_tree = igl.AABB()
@@ -235,18 +231,16 @@ class CertifiedDistance:
         if len(q) == 0:
             return np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3))
         sq, tri, closest = self._tree.squared_distance(self._v, self._f, q)
-        sq = np.maximum(np.asarray(sq, np.float64).reshape(-1), 0.0)
-        tri = np.asarray(tri, np.int64).reshape(-1)
-        closest = np.array(closest, np.float64).reshape(-1, 3)
         if self._edge_tree is not None:
             # both answers are distances to points of the mesh: the smaller is the better one
+            # (libigl returns (N,) float64, (N,) int64 and (N, 3) float64 arrays)
             esq, edge, on = self._edge_tree.squared_distance(self._v, self._edges, q)
-            esq = np.asarray(esq, np.float64).reshape(-1)
             closer = esq < sq
-            sq[closer] = esq[closer]
-            tri[closer] = self._edge_owner[np.asarray(edge, np.int64).reshape(-1)[closer]]
-            closest[closer] = np.asarray(on, np.float64).reshape(-1, 3)[closer]
-        return np.sqrt(sq), tri, closest + self.origin
+            sq = np.where(closer, esq, sq)
+            tri = np.where(closer, self._edge_owner[edge], tri)
+            closest = np.where(closer[:, None], on, closest)
+        return (np.sqrt(np.maximum(sq, 0.0)), np.asarray(tri, np.int64).reshape(-1),
+                np.asarray(closest) + self.origin)
 
 
 class TriangleScene:
