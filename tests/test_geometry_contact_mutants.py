@@ -65,7 +65,10 @@ def zero_sum_signs(d):
 def strip():
     """(vertices, doubled faces, n): the first copies chosen so that the votes cancel (an odd
     sum of pixel counts cannot cancel: the next strip is tried)."""
-    for n, w in ((10, 0.35), (12, 0.35), (14, 0.3), (10, 0.3), (16, 0.3), (12, 0.25)):
+    # each strip's total is odd with probability ~1/2 on a given machine (the pixel counts
+    # depend on the ray caster): 24 candidates, so all fail with probability ~6e-8
+    candidates = [(n, w) for w in (0.35, 0.3, 0.25, 0.2) for n in (10, 12, 14, 16, 18, 20)]
+    for n, w in candidates:
         v, f = moebius_strip(n, w)
         front, back = _visibility(v, f, TWIN_VIEWS, TWIN_VIEW_RESOLUTION)
         assert (front + back > 0).all()  # every face is seen: this is not a hidden wall
