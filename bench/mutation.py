@@ -74,6 +74,7 @@ MODULES: dict[str, list[str]] = {
     ],
     "geometry/twins": ["tests/test_geometry_twins.py", "tests/test_geometry_twins_mutants.py"],
     "filters": ["tests/test_filters.py"],
+    "geometry/mesh": ["tests/test_geometry_mesh_mutants.py"],
 }
 
 # Functions mutated by default where the whole module is not (the shard module holds the

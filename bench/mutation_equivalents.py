@@ -47,6 +47,34 @@ _ARANGE = "adding 0.5 makes the integer range float64: the same values"
 _IDS = ("both casters return signed triangle ids, -1 for a miss (embreex int32, open3d "
         "int64): the same mask and indices")
 
+# geometry/mesh
+_TRI_LINKED = ("each face still contributes two distinct edges over its three vertices (the "
+               "other index pairs are unchanged), so its vertices are linked as before: the "
+               "same components and face labels")
+_COO_SHAPE = ("rows and cols both list every vertex of every face, so the inferred shape is "
+              "square (max index + 1); unreferenced trailing vertices are isolated anyway and "
+              "face labels read only referenced vertices")
+_RESHAPE_NONE = "reshape(None) returns the array unchanged, and it is already 1-D here"
+_RESHAPE_NONE_2 = ("reshape(None) keeps the (F, 1) view; np.unique without axis flattens it, "
+                   "and its inverse is reshaped to 1-D on the next line")
+_UPPER = "einsum accepts upper-case subscripts: the same contraction"
+_SHAPE_INT = ("np.asarray of a tuple of ints is int64 already (numpy's default integer on "
+              "64-bit platforms, Windows included since numpy 2): the same bytes")
+_EDGE_KEY = ("lo < n and hi < n, so lo * n - hi (and lo / n + hi, for n < 2**26 where 1/n "
+             "exceeds the rounding of hi) is still one distinct key per undirected edge; "
+             "only the sort order of the groups changes, and counts / forward sums per group "
+             "do not depend on it")
+_SORT_KIND = ("the per-edge counts and forward sums are sums over each group of equal keys: "
+              "any order inside a group (any sort kind) gives the same values")
+_ONE_COMP = ("with one component every plane group holds faces of that one component "
+             "(cmin == cmax): 0 flagged, as the skipped call returns; 0 components is "
+             "unreachable (no faces: IndexError earlier)")
+_FACE_INTS = ("weld_exact returns inverse[faces], int64 whatever integer dtype the faces "
+              "have (contract: integer faces)")
+_FLOOR_BYTES = ("floor(x + shift) is an integer-valued float and never -0.0 (x + 0.0 turns "
+                "-0.0 into +0.0, x + 0.5 is never -0.0), so its float64 bytes separate "
+                "exactly the keys its int64 value does (8 bytes each: 32 bytes a row)")
+
 EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
     "mano/forward": [
         ("rodrigues", "small = theta <= 1e-8",
@@ -986,5 +1014,80 @@ EQUIVALENT: dict[str, list[tuple[str, str, str]]] = {
          "differs only when |cos| equals 1e-3 exactly (a tie)"),
         ("_visibility", "facing = counted & (cos <= 0)",
          "cos = 0 is never counted (|cos| >= 1e-3 is required): the same front hits"),
+    ],
+    "geometry/mesh": [
+        ("_components", "rows = faces[:, [1, 1, 2]].reshape(-1)", _TRI_LINKED),
+        ("_components", "rows = faces[:, [0, 2, 2]].reshape(-1)", _TRI_LINKED),
+        ("_components", "cols = faces[:, [2, 2, 0]].reshape(-1)", _TRI_LINKED),
+        ("_components", "cols = faces[:, [1, 2, 1]].reshape(-1)", _TRI_LINKED),
+        ("_components", "rows = faces[:, [0, 1, 2]].reshape(-2)", _NEG_RESHAPE),
+        ("_components", "cols = faces[:, [1, 2, 0]].reshape(-2)", _NEG_RESHAPE),
+        ("_components", "graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), "
+         "shape=None)", _COO_SHAPE),
+        ("_components", "graph = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), )",
+         _COO_SHAPE),
+        ("_components", "graph = coo_matrix((np.ones(len(rows), None), (rows, cols)), "
+         "shape=(n_vertices,) * 2)",
+         "the entries only mark edges: connected_components reads the sparsity pattern "
+         "(a sparse graph's explicit zeros are edges too), whatever their dtype"),
+        ("_components", "graph = coo_matrix((np.ones(len(rows), ), (rows, cols)), "
+         "shape=(n_vertices,) * 2)",
+         "the entries only mark edges: connected_components reads the sparsity pattern "
+         "(a sparse graph's explicit zeros are edges too), whatever their dtype"),
+        ("_components", "_, labels = connected_components(graph, directed=None)",
+         "None is falsy: undirected, as with False"),
+        ("_components", "_, labels = connected_components(graph, )", _WEAK),
+        ("_components", "_, labels = connected_components(graph, directed=True)", _WEAK),
+        ("_components", "face_labels = labels[faces[:, 1]]",
+         "the three vertices of a face are in one component: any one gives its label"),
+        ("_coplanar_part_faces", "cmax = np.full(group.max() + 1, -2)",
+         "np.unique's inverse uses every group 0 .. max, so maximum.at overwrites every "
+         "initial value with a component label >= 0"),
+        ("_coplanar_part_faces", "n /= np.sign(n[np.arange(len(n)), first])[:, None]",
+         "the sign is +-1 (first picks a coordinate > 1e-12 of a unit vector, never 0): "
+         "x / s == x * s exactly"),
+        ("_coplanar_part_faces",
+         "size = float(np.linalg.norm(v.max(0) - v.min(0))) or 2.0",
+         "the fallback is used only when all vertices coincide; then every face has zero "
+         "area, d is empty and nothing reads size (the no-plane guard returns 0 first)"),
+        ("_coplanar_part_faces", 'd = np.einsum("IJ,IJ->I", n, v[f[ok, 0]]) / size', _UPPER),
+        ("_coplanar_part_faces", "key = np.ascontiguousarray(np.floor(np.c_[n * 1e6, d * 1e6] "
+         "+ shift).astype(None))", _FLOOR_BYTES),
+        ("_coplanar_part_faces", "_, group = np.unique(key.view(np.dtype((np.void, 32)))"
+         ".reshape(None), return_inverse=True)", _RESHAPE_NONE_2),
+        ("_coplanar_part_faces", "_, group = np.unique(key.view(np.dtype((np.void, 32)))"
+         ".reshape(-2), return_inverse=True)", _NEG_RESHAPE),
+        ("_coplanar_part_faces", "group = group.reshape(None)", _RESHAPE_NONE),
+        ("_coplanar_part_faces", "group = group.reshape(-2)", _NEG_RESHAPE),
+        ("mesh_hash", "h.update(np.asarray(v.shape, None).tobytes())", _SHAPE_INT),
+        ("mesh_hash", "h.update(np.asarray(v.shape, ).tobytes())", _SHAPE_INT),
+        ("mesh_hash", "h.update(np.asarray(f.shape, None).tobytes())", _SHAPE_INT),
+        ("mesh_hash", "h.update(np.asarray(f.shape, ).tobytes())", _SHAPE_INT),
+        ("mesh_topology", "coplanar = _coplanar_part_faces(v, f, labels) if components >= 1 "
+         "else 0", _ONE_COMP),
+        ("mesh_topology", "coplanar = _coplanar_part_faces(v, f, labels) if (components > 1) "
+         "or True else 0", _ONE_COMP),
+        ("mesh_topology", "v, f = weld_exact(np.asarray(vertices, np.float64), "
+         "np.asarray(faces, None))", _FACE_INTS),
+        ("mesh_topology", "v, f = weld_exact(np.asarray(vertices, np.float64), "
+         "np.asarray(faces, ))", _FACE_INTS),
+        ("mesh_topology", "a = f.reshape(-2)", _NEG_RESHAPE),
+        ("mesh_topology", "b = f[:, [1, 2, 0]].reshape(-2)", _NEG_RESHAPE),
+        ("mesh_topology", "undirected = lo * n - hi", _EDGE_KEY),
+        ("mesh_topology", "undirected = lo / n + hi", _EDGE_KEY),
+        ("mesh_topology", "forward = (a < b).astype(None)  # direction of the half-edge along "
+         "its undirected edge",
+         "float64 0/1 flags: their reduceat sums are small exact integers, compared with 1"),
+        ("mesh_topology", "forward = (a <= b).astype(np.int64)  # direction of the half-edge "
+         "along its undirected edge",
+         "a == b never happens: welded faces have three distinct vertices (weld_exact drops "
+         "the others; welded=True promises it)"),
+        ("mesh_topology", 'order = np.argsort(undirected, kind=None)', _SORT_KIND),
+        ("mesh_topology", "order = np.argsort(undirected, )", _SORT_KIND),
+        ("mesh_topology", 'order = np.argsort(undirected, kind="STABLE")', _SORT_KIND),
+        ("signed_volume", 'return float(np.einsum("IJ,IJ->I", a, np.cross(b, d)).sum() / 6.0)',
+         _UPPER),
+        ("weld_exact", "f = inverse.reshape(None)[faces]", _RESHAPE_NONE),
+        ("weld_exact", "f = inverse.reshape(-2)[faces]", _NEG_RESHAPE),
     ],
 }

@@ -5,7 +5,8 @@ so this module answers exactly one question per mesh: is it a closed, consistent
 surface (every edge shared by exactly two triangles that traverse it in opposite directions)?
 Only then is its winding number an integer that a ray's signed crossing count computes exactly.
 
-Topology is computed on a copy whose bit-identical vertex positions are merged: real object models
+Topology is computed on a copy whose equal vertex positions are merged (-0.0 and 0.0 are one
+position): real object models
 (YCB ``textured_simple.obj`` loaded without processing, ShapeNet OBJs) duplicate vertices along
 texture seams, which makes a geometrically closed surface look open.
 """
@@ -103,7 +104,7 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class MeshTopology:
-    """Topological summary of a triangle mesh (after merging bit-identical vertices).
+    """Topological summary of a triangle mesh (after merging exactly equal vertex positions).
 
     Attributes
     ----------
@@ -150,7 +151,7 @@ class MeshTopology:
 
 
 def weld_exact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Merge vertices with bit-identical positions; drop faces that become degenerate.
+    """Merge vertices with exactly equal positions (-0.0 == 0.0); drop faces that become degenerate.
 
     Returns
     -------
@@ -174,6 +175,9 @@ def mesh_topology(vertices: np.ndarray, faces: np.ndarray, welded: bool = False)
     else:
         v, f = weld_exact(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
     n = len(v)
+    if len(f) == 0:  # every face collapsed in the weld (np.add.reduceat needs an edge)
+        return MeshTopology(n_vertices=n, n_faces=0, boundary_edges=0, nonmanifold_edges=0,
+                            misoriented_edges=0, components=0, volume=0.0)
     # Directed half-edges a->b of every face, as one int64 key each.
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)
@@ -198,7 +202,7 @@ def mesh_topology(vertices: np.ndarray, faces: np.ndarray, welded: bool = False)
         nonmanifold_edges=nonmanifold,
         misoriented_edges=misoriented,
         components=components,
-        volume=signed_volume(v, f) if len(f) else 0.0,
+        volume=signed_volume(v, f),
         coplanar_part_faces=coplanar,
     )
 
@@ -227,6 +231,8 @@ def _coplanar_part_faces(v: np.ndarray, f: np.ndarray, face_component: np.ndarra
     cross = face_cross(v, f)
     norm = np.linalg.norm(cross, axis=1)
     ok = norm > 0
+    if not ok.any():  # only zero-area faces: no plane to share
+        return 0
     n = cross[ok] / norm[ok, None]
     # canonical sign: first non-zero coordinate positive
     first = np.argmax(np.abs(n) > 1e-12, axis=1)
