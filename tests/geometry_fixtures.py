@@ -6,6 +6,8 @@ meshes' own units coincide to within a factor ~1.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import trimesh
 
@@ -104,3 +106,53 @@ def deepsdf_points(vertices, faces, n_surface=4000, n_uniform=600, seed=0, scale
            surf + g.normal(0, 0.0224 * radius, surf.shape),
            centre + g.uniform(-radius, radius, (n_uniform, 3))]
     return np.vstack(pts)
+
+
+# ---------------------------------------------------------------- the double-sided test's camera
+# Written out from its definition (not taken from sdfprep), for the tests that replay its rays.
+GOLDEN_ANGLE = 2.0 * math.pi / ((1.0 + math.sqrt(5.0)) / 2.0) ** 2  # 137.5 degrees
+
+
+def spiral(n):
+    """The golden-angle spiral, point by point: direction k of n has height
+    z = 1 - (2k + 1) / n and azimuth (k + 1/2) golden angles."""
+    out = []
+    for k in range(n):
+        z = 1.0 - (2 * k + 1) / n
+        rho = math.sqrt(1.0 - z * z)
+        a = (k + 0.5) * GOLDEN_ANGLE
+        out.append([rho * math.cos(a), rho * math.sin(a), z])
+    return np.array(out)
+
+
+def image_axes(forward):
+    """The image axes of a camera looking along `forward`: e1 level (perpendicular to z,
+    e1 = forward x z / |.|), except within ~26 degrees of the poles (|forward_z| >= 0.9),
+    where e1 = forward x x / |.|; e2 = forward x e1. Written out component by component."""
+    fx, fy, fz = forward
+    if abs(fz) < 0.9:
+        e1 = np.array([fy, -fx, 0.0]) / math.hypot(fx, fy)
+    else:
+        e1 = np.array([0.0, fz, -fy]) / math.hypot(fy, fz)
+    e2 = np.array([fy * e1[2] - fz * e1[1], fz * e1[0] - fx * e1[2], fx * e1[1] - fy * e1[0]])
+    return e1, e2
+
+
+def pixel_centres(res):
+    return np.array([-1.0 + (k + 0.5) * 2.0 / res for k in range(res)])
+
+
+def ray_triangle(origins, direction, a, b, c):
+    """Moller-Trumbore for every (ray, triangle), float64: origins (R, 3), one direction (3,),
+    corners (T, 3) each. Returns (bary, t), both (R, T): the smallest barycentric coordinate
+    of the ray's crossing of the triangle's plane (>= 0: inside the triangle) and its depth
+    along the ray."""
+    ab, ac = b - a, c - a
+    p = np.cross(direction, ac)
+    det = (ab * p).sum(axis=1)
+    s = origins[:, None, :] - a[None]
+    u = (s * p).sum(axis=2) / det
+    q = np.cross(s, ab[None])
+    w = (q * direction).sum(axis=2) / det
+    t = (q * ac[None]).sum(axis=2) / det
+    return np.minimum(np.minimum(u, w), 1.0 - u - w), t

@@ -18,13 +18,9 @@ import pytest
 from sdfprep.datasets.dexycb import splits as ds
 from sdfprep.errors import ConfigError, DatasetError
 
-SUBJECTS = [
-    "20200709-subject-01", "20200813-subject-02", "20200820-subject-03", "20200903-subject-04",
-    "20200908-subject-05", "20200918-subject-06", "20200928-subject-07", "20201002-subject-08",
-    "20201015-subject-09", "20201022-subject-10",
-]
-SERIALS = ["836212060125", "839512060362", "840412060917", "841412060263",
-           "932122060857", "932122060861", "932122061900", "932122062010"]
+# the toolkit's subjects and cameras, written out by hand (not taken from sdfprep)
+from .test_dexycb_splits import SERIALS, SUBJECTS
+
 EXTRINSICS = "20200702_151821"
 
 

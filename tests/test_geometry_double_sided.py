@@ -14,6 +14,7 @@ from sdfprep.errors import ConfigError
 from sdfprep.geometry.double_sided import fibonacci_sphere
 
 from . import geometry_fixtures as fx
+from .geometry_fixtures import image_axes, pixel_centres, ray_triangle, spiral
 
 # A reduced resolution keeps the suite fast; one test runs the reference default.
 FAST = DoubleSidedConfig(views=40, resolution=160)
@@ -174,41 +175,10 @@ def test_verdict_rule_and_config_bounds():
 # survivors"). Each reference below is written out from its definition, not taken from sdfprep.
 
 TINY = DoubleSidedConfig(views=6, resolution=24)
-PHI = (1.0 + math.sqrt(5.0)) / 2.0  # the golden ratio
-GOLDEN_ANGLE = 2.0 * math.pi / PHI**2  # 137.5 degrees
 # Six unreferenced vertices at distance 1 on the axes: the mesh's box is [-1, 1]^3 (centre 0)
 # and its radius 1.03 whenever every face lies inside the unit ball, so a mesh designed in
 # normalised units `vn` is given as 1.03 * vn.
 OCTAHEDRON = np.vstack([np.eye(3), -np.eye(3)])
-
-
-def spiral(n):
-    """The golden-angle spiral, point by point: direction k of n has height
-    z = 1 - (2k + 1) / n and azimuth (k + 1/2) golden angles."""
-    out = []
-    for k in range(n):
-        z = 1.0 - (2 * k + 1) / n
-        rho = math.sqrt(1.0 - z * z)
-        a = (k + 0.5) * GOLDEN_ANGLE
-        out.append([rho * math.cos(a), rho * math.sin(a), z])
-    return np.array(out)
-
-
-def image_axes(forward):
-    """The image axes of a camera looking along `forward`: e1 level (perpendicular to z,
-    e1 = forward x z / |.|), except within ~26 degrees of the poles (|forward_z| >= 0.9),
-    where e1 = forward x x / |.|; e2 = forward x e1. Written out component by component."""
-    fx, fy, fz = forward
-    if abs(fz) < 0.9:
-        e1 = np.array([fy, -fx, 0.0]) / math.hypot(fx, fy)
-    else:
-        e1 = np.array([0.0, fz, -fy]) / math.hypot(fy, fz)
-    e2 = np.array([fy * e1[2] - fz * e1[1], fz * e1[0] - fx * e1[2], fx * e1[1] - fy * e1[0]])
-    return e1, e2
-
-
-def pixel_centres(res):
-    return np.array([-1.0 + (k + 0.5) * 2.0 / res for k in range(res)])
 
 
 def unit_normals(v, f):
@@ -427,16 +397,7 @@ def _observations_by_brute_force(v, f, views, res):
         d = -view
         e1, e2 = image_axes(d)
         o = np.array([1.1 * view + x * e1 + y * e2 for y in pix for x in pix])
-        # Moller-Trumbore for every (ray, triangle)
-        ab, ac = b - a, c - a
-        p = np.cross(d, ac)
-        det = (ab * p).sum(axis=1)
-        s = o[:, None, :] - a[None]
-        u = (s * p).sum(axis=2) / det
-        q = np.cross(s, ab[None])
-        w = (q * d).sum(axis=2) / det
-        t = (q * ac[None]).sum(axis=2) / det
-        bary = np.minimum(np.minimum(u, w), 1.0 - u - w)
+        bary, t = ray_triangle(o, d, a, b, c)
         clearance = min(clearance, np.abs(bary[t > 0]).min())
         depth = np.where((bary >= 0) & (t > 0), t, np.inf)
         nearest = np.sort(depth, axis=1)

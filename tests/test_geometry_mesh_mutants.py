@@ -25,6 +25,7 @@ from sdfprep.geometry.mesh import (
     weld_exact,
 )
 
+from .geometry_fixtures import concatenate as join
 from .geometry_fixtures import sphere
 
 # unit cube [0, 1]^3, outward (counter-clockwise seen from outside), 8 vertices, 12 faces
@@ -41,15 +42,6 @@ def box(lo, hi):
     """Axis-aligned outward box with corners lo, hi (same face layout as the cube)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     return lo + CUBE_V * (hi - lo), CUBE_F.copy()
-
-
-def join(*meshes):
-    vs, fs, off = [], [], 0
-    for v, f in meshes:
-        vs.append(v)
-        fs.append(f + off)
-        off += len(v)
-    return np.vstack(vs), np.vstack(fs)
 
 
 # ---------------------------------------------------------------- as_mesh_arrays

@@ -22,8 +22,7 @@ from sdfprep.geometry import twins
 from sdfprep.geometry.twins import _even_permutation, _manifold_pairs, single_sided
 
 from . import geometry_fixtures as fx
-
-GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+from .geometry_fixtures import image_axes, ray_triangle, spiral
 
 
 def canonical(faces):
@@ -195,27 +194,6 @@ def test_votes_and_sheet_count_follow_the_pixel_counts(monkeypatch):
 
 
 # ------------------------------------------------------------- _visibility, brute force
-def spiral(n):
-    """Fibonacci directions written out: height 1 - (2k + 1) / n, azimuth (k + 1/2) golden
-    angles (the double-sided test's camera set-up)."""
-    out = []
-    for k in range(n):
-        z = 1.0 - (2 * k + 1) / n
-        rho = math.sqrt(1.0 - z * z)
-        a = (k + 0.5) * GOLDEN_ANGLE
-        out.append([rho * math.cos(a), rho * math.sin(a), z])
-    return np.array(out)
-
-
-def image_axes(forward):
-    fx_, fy, fz = forward
-    if abs(fz) < 0.9:
-        e1 = np.array([fy, -fx_, 0.0]) / math.hypot(fx_, fy)
-    else:
-        e1 = np.array([0.0, fz, -fy]) / math.hypot(fy, fz)
-    return e1, np.cross(forward, e1)
-
-
 def pixel_counts_by_brute_force(v, f, views, res):
     """(front, back) first-hit pixel counts per face by definition: the mesh normalised on its
     own (bounding-box centre, radius 1.03 x the largest vertex distance), for every view an
@@ -237,15 +215,7 @@ def pixel_counts_by_brute_force(v, f, views, res):
         d = -view
         e1, e2 = image_axes(d)
         o = np.array([1.1 * view + x * e1 + y * e2 for y in pix for x in pix])
-        ab, ac = b - a, c - a
-        p = np.cross(d, ac)
-        det = (ab * p).sum(axis=1)
-        s = o[:, None, :] - a[None]
-        u = (s * p).sum(axis=2) / det
-        q = np.cross(s, ab[None])
-        w = (q * d).sum(axis=2) / det
-        t = (q * ac[None]).sum(axis=2) / det
-        bary = np.minimum(np.minimum(u, w), 1.0 - u - w)
+        bary, t = ray_triangle(o, d, a, b, c)
         clearance = min(clearance, np.abs(bary).min())
         depth = np.where(bary >= 0, t, np.inf)
         srt = np.sort(depth, axis=1)
