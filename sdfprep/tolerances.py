@@ -26,6 +26,7 @@ DEGENERATE_AREA_REL = 1e-14
 #: 1e-5: 2e-7, 1e-6: 2e-5, 1e-7: 1e-3, 1e-8: 3e-2 (always too far: the point it returns is on
 #: the triangle). Every point of a triangle lies within its height of an edge, and a segment's
 #: closest point is well conditioned, so the nearer of the two answers is right to ~height.
+#: (`bench/sliver_accuracy.py table` prints these figures and sdfprep's.)
 SLIVER_QUALITY = 1e-3
 
 # ---------------------------------------------------------------- signing
