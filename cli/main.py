@@ -533,29 +533,51 @@ def _print_stats(s: dict) -> None:
                    "TO/sdfprep_scale_factor.json (a test split is normalised with its train "
                    "split's factor). Default: this build's own.")
 @click.option("--mano-root", type=click.Path(exists=True), default=None,
-              help="gsdf, DexYCB: the MANO model folder (MANO_RIGHT.pkl), so that the "
-                   "annotation's hand_trans (wrist - J_0(betas)) is exact; without it "
-                   "hand_trans is written as three nulls.")
+              help="gsdf: the MANO model folder (MANO_RIGHT.pkl): DexYCB's hand_trans "
+                   "(wrist - J_0(betas); without it three nulls) and the hands of the "
+                   "evaluation meshes of a test split.")
 @click.option("--dexycb-root", type=click.Path(exists=True, file_okay=False), default=None,
-              help="gsdf, DexYCB: the DexYCB folder; the export then holds its original "
+              help="DexYCB: the DexYCB folder. gsdf: the export then holds its original "
                    "640 x 480 images with their camera and boxes, as gSDF's cocoify_dexycb "
-                   "writes them (default: sdfprep's 256 x 256 crop with the crop's camera).")
+                   "writes them (default: sdfprep's 256 x 256 crop with the crop's camera), "
+                   "and the objects of a test split's evaluation meshes (data/mesh_data/). "
+                   "Every format: the YCB models, for a build made before the object boxes "
+                   "were stored.")
+@click.option("--shapenet-root", type=click.Path(exists=True, file_okay=False), default=None,
+              help="ObMan: ShapeNetCore.v2. gsdf: the objects of a test split's evaluation "
+                   "meshes (data/test/mesh_obj/). Every format: the models, for a build made "
+                   "before the object boxes were stored.")
+@click.option("--split-tag", default=None,
+              help="gsdf: the name after the stage in splits/<stage>_<tag>.json (gSDF's "
+                   "trainset_3d_split / testset_split): not all digits, no '_'. Default: the "
+                   "published name (87k, 6k, 29k, 5k) for a whole build of a published "
+                   "--ids list, else sdfprep<N>.")
+@click.option("--no-eval-meshes", is_flag=True,
+              help="gsdf, a test split: do not write the ground-truth meshes gSDF's "
+                   "evaluation opens (mesh_hand/, mesh_obj/; they need --mano-root and "
+                   "--shapenet-root or --dexycb-root).")
 def export_cmd(out_dir, fmt, to_dir, no_images, limit, overwrite, scale_from,
-               mano_root, dexycb_root) -> None:
+               mano_root, dexycb_root, shapenet_root, split_tag, no_eval_meshes) -> None:
     """Write a build in the layout existing AlignSDF / gSDF training code reads."""
     from sdfprep.export import export
 
     kw = {"limit": limit, "overwrite": overwrite, "scale_from": scale_from}
     if fmt in ("alignsdf", "gsdf"):
         kw["images"] = not no_images
+    for flag, value in (("--mano-root", mano_root), ("--split-tag", split_tag),
+                        ("--no-eval-meshes", no_eval_meshes or None)):
+        if value is not None and fmt != "gsdf":
+            raise click.UsageError(f"{flag} is used by --format gsdf only")
     if mano_root is not None:
-        if fmt != "gsdf":
-            raise click.UsageError("--mano-root is used by --format gsdf only")
         kw["mano_root"] = mano_root
+    if split_tag is not None:
+        kw["split_tag"] = split_tag
+    if no_eval_meshes:
+        kw["eval_meshes"] = False
     if dexycb_root is not None:
-        if fmt != "gsdf":
-            raise click.UsageError("--dexycb-root is used by --format gsdf only")
         kw["dexycb_root"] = dexycb_root
+    if shapenet_root is not None:
+        kw["shapenet_root"] = shapenet_root
     r = export(out_dir, to_dir, format=fmt, **kw)
     click.echo(f"exported {r['samples']} samples ({r['dataset']} {r['split']}) to {r['to_dir']}")
     if r.get("scale_factor"):

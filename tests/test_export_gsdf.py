@@ -232,19 +232,48 @@ def decode_bgr(jpg: bytes) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- reference boxes
-def rest_box(raw):
-    """lo, hi of the object's rest frame box, from the raw points inside the object
-    (cocoify's rest vertices ``inv(T) v``, with the sampled inside points for vertices)."""
+def obj_vertices(path) -> np.ndarray:
+    """The ``v`` lines of an OBJ file (numpy only; what trimesh keeps with process=False)."""
+    rows = [ln.split()[1:4] for ln in path.read_text().splitlines() if ln.startswith("v ")]
+    return np.array(rows, np.float64)
+
+
+def model_file(raw, model_root):
+    """The object's model file under the dataset folder ``model_root`` (ShapeNetCore.v2 for
+    ObMan, the DexYCB folder), from the sample's provenance."""
+    model = raw["fields"]["object_model_id"].decode()
+    kind, _, name = model.partition("/")
+    if kind == "ycb":
+        return model_root / "models" / name / "textured_simple.obj"
+    synset, _, mid = name.partition("/")
+    return model_root / synset / mid / "models" / "model_normalized.obj"
+
+
+def rest_box(raw, model_root):
+    """lo, hi of the object's rest box, its rotation R and translation t, as ``cocoify_*``
+    compute them from the mesh: ObMan ``get_obj_corners`` (the posed mesh ``mesh_obj`` =
+    ``cam_extr @ affine @ v``, back through ``inv([polar(affine) with rows 1, 2 negated])``),
+    DexYCB the YCB model's own box and ``pose_y``'s rotation."""
+    import scipy.linalg
+
     F = raw["fields"]
-    pts = np.concatenate(raw["blocks"])
-    cam = pts[pts[:, 4] <= 0, :3] + F["wrist_cam"]
-    R, t = F["object_rotation"].astype(np.float64), F["object_transform"][:3, 3]
-    rest = (cam - t) @ R
-    return rest.min(0), rest.max(0), R, t
+    T = F["object_transform"].astype(np.float64)  # cam_extr @ affine / pose_y
+    v = obj_vertices(model_file(raw, model_root))
+    if raw["fields"]["object_model_id"].decode().startswith("ycb/"):
+        return v.min(0), v.max(0), T[:3, :3], T[:3, 3]
+    affine = np.diag([1.0, -1.0, -1.0, 1.0]) @ T  # ObMan's meta affine_transform (Blender)
+    A = affine.copy()
+    A[:3, :3] = scipy.linalg.polar(A[:3, :3])[0]
+    A[1, :] *= -1
+    A[2, :] *= -1
+    mesh_obj = v @ T[:3, :3].T + T[:3, 3]
+    homo = np.linalg.inv(A) @ np.c_[mesh_obj, np.ones(len(v))].T
+    rest = (homo[:3] / homo[3]).T
+    return rest.min(0), rest.max(0), A[:3, :3], A[:3, 3]
 
 
-def expected_object(raw, dataset):
-    lo, hi, R, t = rest_box(raw)
+def expected_object(raw, dataset, model_root):
+    lo, hi, R, t = rest_box(raw, model_root)
     if dataset == "obman":  # get_obj_corners: corner 0 = origin, then z, x, y with y fastest
         rest = np.array([[x, y, z] for z in (lo[2], hi[2]) for x in (lo[0], hi[0])
                          for y in (lo[1], hi[1])])
@@ -302,10 +331,11 @@ def _check_sdf(s, raw, key):
             np.testing.assert_allclose(rows[:, 3:5] / scale, block[:, 3:5], atol=2e-6)
 
 
-def test_obman_loads_as_gsdf_loads_it(obman_gsdf):
+def test_obman_loads_as_gsdf_loads_it(obman_gsdf, obman_tree):
     build, root, result = obman_gsdf
+    shapenet_root = obman_tree.shapenet_root
     raw = raw_samples(build)
-    assert result["gsdf_split"] == str(len(raw)) and result["stage"] == "train"
+    assert result["gsdf_split"] == f"sdfprep{len(raw)}" and result["stage"] == "train"
     samples = gsdf_load(root, "obman", f"train_{result['gsdf_split']}")
     assert sorted(s["id"] for s in samples) == sorted(raw)
     for s in samples:
@@ -317,7 +347,7 @@ def test_obman_loads_as_gsdf_loads_it(obman_gsdf):
         np.testing.assert_allclose(s["sdf_scale"], [1 / F["norm_radius"]], rtol=1e-6)
         np.testing.assert_allclose(s["sdf_offset"], -(F["norm_centre"] + F["wrist_cam"]),
                                    atol=1e-6)
-        for name, v in expected_object(r, "obman").items():
+        for name, v in expected_object(r, "obman", shapenet_root).items():
             np.testing.assert_allclose(s[name], v, atol=2e-6, err_msg=name)
         assert s["bbox"] == [0, 0, 256, 256]
         np.testing.assert_allclose(F["camera_intrinsics"][[0, 1, 0, 1], [0, 1, 2, 2]],
@@ -334,7 +364,7 @@ def test_obman_loads_as_gsdf_loads_it(obman_gsdf):
 def test_dexycb_loads_as_gsdf_loads_it(dexycb_gsdf):
     build, root, result, tree = dexycb_gsdf
     raw = raw_samples(build)
-    assert result["stage"] == "train_s0" and result["gsdf_split"] == f"s0_{len(raw)}"
+    assert result["stage"] == "train_s0" and result["gsdf_split"] == f"s0_sdfprep{len(raw)}"
     samples = gsdf_load(root, "dexycb", f"train_{result['gsdf_split']}")
     assert sorted(s["aid"] for s in samples) == sorted(int(i) for i in raw)
     for s in samples:
@@ -361,7 +391,7 @@ def test_dexycb_loads_as_gsdf_loads_it(dexycb_gsdf):
         np.testing.assert_allclose(s["sdf_scale"], [1 / F["norm_radius"]], rtol=1e-6)
         np.testing.assert_allclose(s["sdf_offset"], -(F["norm_centre"] + F["wrist_cam"]),
                                    atol=1e-6)
-        exp = expected_object(r, "dexycb")
+        exp = expected_object(r, "dexycb", tree.root)
         for name, v in exp.items():
             np.testing.assert_allclose(s[name], v, atol=2e-6, err_msg=name)
         np.testing.assert_allclose(s["obj_center_3d"], s["obj_corners_3d"].mean(0), atol=1e-6)
@@ -405,7 +435,7 @@ def test_dexycb_from_the_original_images_is_what_cocoify_writes(dexycb_gsdf, tmp
         assert (s["fx"], s["fy"], s["cx"], s["cy"]) == pytest.approx(
             (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
         bbox = np.array(s["bbox"])
-        exp = expected_object(r, "dexycb")
+        exp = expected_object(r, "dexycb", tree.root)
         np.testing.assert_allclose(bbox, expected_dexycb_bbox(r, exp["obj_corners_3d"],
                                                               crop=False), atol=1e-6)
         pts = np.concatenate([s["hand_joints_3d"], s["obj_corners_3d"]])
@@ -460,7 +490,7 @@ def test_dexycb_original_images_missing_or_wrong_are_refused(dexycb_gsdf, obman_
                  ["intrinsics_full"])
     assert coco["annotations"][0]["fx"] == pytest.approx(K[0, 0])
     res = runner.invoke(cli, ["export", str(build), "--to", str(tmp_path / "f"),
-                              "--dexycb-root", str(tree.root)])
+                              "--split-tag", "87k"])
     assert res.exit_code == 2 and "--format gsdf only" in res.output
 
 
@@ -490,7 +520,7 @@ def test_dexycb_test_stage_has_no_sdf_databases(dexycb_small, dexycb_gsdf, tmp_p
     copy = tmp_path / "build"
     shutil.copytree(build, copy)
     (copy / "manifest.json").write_text(json.dumps(m))
-    r = export(copy, tmp_path / "dexycb", format="gsdf")
+    r = export(copy, tmp_path / "dexycb", format="gsdf", eval_meshes=False)
     assert r["stage"] == "test_s0"
     samples = gsdf_load(tmp_path / "dexycb", "dexycb", f"test_{r['gsdf_split']}")
     assert len(samples) == r["samples"] and all(s["img_path"].is_file() for s in samples)
@@ -536,7 +566,7 @@ def test_data_symlink_out_of_the_target_is_refused(dexycb_gsdf, tmp_path):
     to = tmp_path / "gsdf" / "dexycb"
     to.mkdir(parents=True)
     (to / "data").symlink_to(real, target_is_directory=True)
-    with pytest.raises(DatasetError, match="outside the export directory"):
+    with pytest.raises(ConfigError, match="data is a symbolic link; refusing to write"):
         export(dexycb_gsdf[0], to, format="gsdf", overwrite=True)
     assert not any(real.iterdir())
 
@@ -557,8 +587,8 @@ def test_cli_format_gsdf(obman_gsdf, tmp_path):
     res = CliRunner().invoke(cli, ["export", str(obman_gsdf[0]), "--format", "gsdf", "--to",
                                    str(tmp_path / "obman"), "--limit", "1"])
     assert res.exit_code == 0, res.output
-    assert "gSDF split '1'" in res.output
-    assert gsdf_load(tmp_path / "obman", "obman", "train_1")[0]["img_path"].is_file()
+    assert "gSDF split 'sdfprep1'" in res.output
+    assert gsdf_load(tmp_path / "obman", "obman", "train_sdfprep1")[0]["img_path"].is_file()
 
 
 def test_cli_mano_root_makes_dexycb_hand_trans_exact(dexycb_gsdf, tmp_path):
@@ -588,3 +618,61 @@ def test_cli_mano_root_makes_dexycb_hand_trans_exact(dexycb_gsdf, tmp_path):
     res = runner.invoke(cli, ["export", str(build), "--to", str(tmp_path / "a"),
                               "--mano-root", str(tree.mano_root)])
     assert res.exit_code == 2 and "--format gsdf only" in res.output
+
+
+# ----------------------------------------------------------------------------- evaluation
+def gsdf_eval_mesh_paths(root, dataset: str, key: str):
+    """The ground-truth meshes ``<dataset>._evaluate`` opens for a test sample (obman.py:
+    ``data/<stage>/mesh_hand/<id>.obj``; dexycb.py: ``data/mesh_data/mesh_hand/<id>.obj``),
+    ``mesh_obj`` likewise."""
+    base = root / "data" / ("test" if dataset == "obman" else "mesh_data")
+    return base / "mesh_hand" / f"{key}.obj", base / "mesh_obj" / f"{key}.obj"
+
+
+def _as_test_split(build, tmp_path, split):
+    copy = tmp_path / "build"
+    shutil.copytree(build, copy)
+    m = json.loads((copy / "manifest.json").read_text())
+    m["split"] = split
+    (copy / "manifest.json").write_text(json.dumps(m))
+    return copy
+
+
+@pytest.mark.parametrize("dataset", ["obman", "dexycb"])
+def test_test_stage_writes_the_meshes_gsdfs_evaluate_opens(dataset, obman_gsdf, dexycb_gsdf,
+                                                           obman_tree, tmp_path):
+    """A test stage gets ``mesh_hand`` / ``mesh_obj`` at the paths ``_evaluate`` opens,
+    loadable by trimesh (``process=False``, as gSDF loads them), in the camera frame: the
+    object is the model posed with the stored transform, and the stored SDF points lie at
+    their stored distances from both meshes (the meshes the build sampled)."""
+    trimesh = pytest.importorskip("trimesh")
+    if dataset == "obman":
+        build, mano, roots = obman_gsdf[0], obman_tree.mano_root, {
+            "shapenet_root": obman_tree.shapenet_root}
+        models, split = obman_tree.shapenet_root, "test"
+    else:
+        tree = dexycb_gsdf[3]
+        build, mano, roots = dexycb_gsdf[0], tree.mano_root, {"dexycb_root": tree.root}
+        models, split = tree.root, "s0_test"
+    copy = _as_test_split(build, tmp_path, split)
+    with pytest.raises(ConfigError, match="--mano-root.*--(shapenet|dexycb)-root"):
+        export(copy, tmp_path / "none", format="gsdf", images=False)
+    r = export(copy, tmp_path / "gsdf", format="gsdf", images=False, mano_root=mano, **roots)
+    raw = raw_samples(build)
+    samples = gsdf_load(tmp_path / "gsdf", dataset, f"test_{r['gsdf_split']}")
+    assert len(samples) == len(raw) >= 2
+    for s in samples:
+        rr = raw[f"{s['aid']:08d}"]
+        hand_path, obj_path = gsdf_eval_mesh_paths(tmp_path / "gsdf", dataset, s["id"])
+        hand = trimesh.load(hand_path, process=False)
+        obj = trimesh.load(obj_path, process=False)
+        assert hand.vertices.shape == (778, 3) and hand.faces.shape == (1552, 3)
+        T = rr["fields"]["object_transform"]
+        v = obj_vertices(model_file(rr, models))
+        np.testing.assert_allclose(obj.vertices, v @ T[:3, :3].T + T[:3, 3], rtol=0,
+                                   atol=1e-7)  # 10 digits in the file, float32 in trimesh
+        wrist = rr["fields"]["wrist_cam"]
+        for mesh, block, col in ((hand, 0, 3), (hand, 1, 3), (obj, 2, 4), (obj, 3, 4)):
+            pts = rr["blocks"][block][:150]
+            _, d, _ = trimesh.proximity.closest_point(mesh, pts[:, :3] + wrist)
+            np.testing.assert_allclose(d, np.abs(pts[:, col]), rtol=0, atol=2e-5)

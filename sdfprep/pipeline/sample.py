@@ -187,6 +187,8 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
     radii = np.linalg.norm(s.points, axis=1)
     R, scale = _rotation_scale(sample.object_transform)
     centroid_cam = sample.object_vertices.mean(axis=0)
+    # gSDF's cocoify_* rest frame inv([R | t]) v: scale kept, the pose's rotation undone
+    rest = (sample.object_vertices - sample.object_transform[:3, 3]) @ R
     meta["inside_radius"] = float(radii[inside_any].max()) if inside_any.any() else 0.0
     meta["mesh_radius"] = float(max(np.linalg.norm(hand_v, axis=1).max(),
                                     np.linalg.norm(obj_v, axis=1).max()))
@@ -215,6 +217,7 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
         object_rotation=R,
         object_scale=scale,
         object_transform=sample.object_transform,
+        object_rest_box=np.stack([rest.min(axis=0), rest.max(axis=0)]),
         camera_intrinsics=sample.camera_intrinsics,
         object_model_id=sample.object_model_id,
         image_path=sample.image_path,

@@ -59,6 +59,9 @@ class StoredSample:
     object_rotation: np.ndarray = _stored((3, 3), "f4", "rotation of the object pose")
     object_scale: float = _stored((), "f4", "isotropic scale of the object pose")
     object_transform: np.ndarray = _stored((4, 4), "f8", "model frame -> camera frame")
+    # the exports' object boxes (gSDF's cocoify_*: box, centre and corners of the mesh, not
+    # of the sampled points) need the box of every vertex, which only the build has
+    object_rest_box: np.ndarray = _stored((2, 3), "f8", "lo, hi of the rest-frame vertices (m)")
     camera_intrinsics: np.ndarray = _stored((3, 3), "f4", "intrinsics of the embedded image")
     norm_centre: np.ndarray = _stored((3,), "f8", "joint normalisation centre, wrist frame")
     norm_radius: float = _stored((), "f8", "joint normalisation radius (m)")

@@ -33,6 +33,7 @@ import numpy as np
 from ..errors import ConfigError, DatasetError, MeshError
 from ..tolerances import GT_WRIST_MAX_DISTANCE_M, METRIC_SURFACE_POINTS, METRIC_VOXEL_SIZE_M
 from . import metrics as M
+from . import protocols as P
 from .reconstruct import MESH_FORMATS, PARTS, find_mesh_file, read_prediction
 
 log = logging.getLogger(__name__)
@@ -43,6 +44,10 @@ SUMMARY = (
     ("hse_cm2", "Hse", "cm^2", "median"),
     ("hve_cm2", "Hve", "cm^2", "median"),
     ("ose_cm2", "Ose", "cm^2", "median"),
+    ("fscore_hand_1mm", "F@1mm hand", "-", "mean"),
+    ("fscore_hand_5mm", "F@5mm hand", "-", "mean"),
+    ("fscore_obj_5mm", "F@5mm obj", "-", "mean"),
+    ("fscore_obj_10mm", "F@10mm obj", "-", "mean"),
     ("hje_cm", "Hje", "cm", "mean"),
     ("ote_cm", "Ote", "cm", "mean"),
     ("contact", "Cr", "%", "mean"),
@@ -70,6 +75,12 @@ def _build_targets(build_dir) -> tuple[object, list[dict]]:
                 "wrist_cam": np.asarray(meta["wrist_cam"][r], np.float64),
                 "object_translation_wrist": np.asarray(meta["object_translation_wrist"][r],
                                                        np.float64),
+                "object_transform": np.asarray(meta["object_transform"][r], np.float64),
+                # builds made before the rest box was stored lack it (gSDF's DexYCB Ote
+                # then takes it from the ground-truth object mesh)
+                "object_rest_box": (np.asarray(meta["object_rest_box"][r], np.float64)
+                                    if "object_rest_box" in meta else None),
+                "dataset": str(index.dataset),
             })
     finally:
         reader.close()
@@ -125,7 +136,8 @@ def _check_gt_frame(hand, wrist_cam: np.ndarray, sample_id: str, gt) -> None:
 
 def evaluate_sample(sample_id: str, meshes_dir, targets: dict, ground_truth=None, *,
                     n_points: int = METRIC_SURFACE_POINTS, seed: int = 0,
-                    voxel_size: float = METRIC_VOXEL_SIZE_M, workers: int = 1) -> dict:
+                    voxel_size: float = METRIC_VOXEL_SIZE_M, workers: int = 1,
+                    protocol="sdfprep") -> dict:
     """Every metric of one sample that its inputs allow.
 
     Parameters
@@ -135,16 +147,18 @@ def evaluate_sample(sample_id: str, meshes_dir, targets: dict, ground_truth=None
         The predicted meshes and ``<id>_pred.json``.
     targets : dict
         The build's stored ``joints_cam`` (21, 3), ``wrist_cam`` (3,),
-        ``object_translation_wrist`` (3,) of the sample, metres.
+        ``object_translation_wrist`` (3,), ``object_transform`` (4, 4) and
+        ``object_rest_box`` ((2, 3) or None) of the sample, metres, and its ``dataset``.
     ground_truth : Path, reader or None
         As in :func:`evaluate_meshes`.
-    n_points, seed, voxel_size, workers
+    n_points, seed, voxel_size, workers, protocol
         As in :func:`evaluate_meshes`.
 
     Returns
     -------
     dict
-        ``sample_id``; ``hse_cm2``, ``hve_cm2``, ``ose_cm2``, ``hje_cm``, ``ote_cm``,
+        ``sample_id``; ``hse_cm2``, ``hve_cm2``, ``ose_cm2``, the four F-scores
+        (``fscore_hand_1mm``, ...), ``hje_cm``, ``ote_cm``,
         ``pd_cm``, ``iv_cm3`` (float or None when not computable), ``contact``,
         ``collision`` (bool or None); ``hand_scale`` (the Hse fit's scale) ; ``hand_mesh``,
         ``obj_mesh`` (a predicted mesh file was found); ``notes`` (why a metric is missing).
@@ -158,6 +172,8 @@ def evaluate_sample(sample_id: str, meshes_dir, targets: dict, ground_truth=None
     row = {"sample_id": sample_id, **{key: None for key, *_ in SUMMARY}, "hand_scale": None,
            "notes": []}
     notes = row["notes"]
+    proto = P.get_protocol(protocol)
+    rest_box = targets.get("object_rest_box")
     pred = {}
     for part in PARTS:
         path = find_mesh_file(meshes_dir, sample_id, part)
@@ -182,31 +198,40 @@ def evaluate_sample(sample_id: str, meshes_dir, targets: dict, ground_truth=None
             if pred["obj"] is not None and gt["obj"] is None:
                 notes.append("no ground-truth object mesh: Ose skipped")
             try:
-                se = M.shape_errors(pred["hand"], gt["hand"],
-                                    pred["obj"] if with_obj else None,
-                                    gt["obj"] if with_obj else None,
-                                    n_points=n_points, seed=seed, workers=workers)
+                row.update(P.shape_metrics(pred["hand"], gt["hand"],
+                                           pred["obj"] if with_obj else None,
+                                           gt["obj"] if with_obj else None, protocol=proto,
+                                           n_points=n_points, seed=seed, workers=workers))
             except MeshError as exc:
                 notes.append(f"shape errors not computable: {exc}")
-            else:
-                row.update(hse_cm2=se.hse_cm2, hve_cm2=se.hve_cm2, ose_cm2=se.ose_cm2,
-                           hand_scale=se.hand_fit.transform.scale)
+        if rest_box is None and gt["obj"] is not None:
+            rest_box = P.rest_box(gt["obj"][0], targets["object_transform"])
 
     p = read_prediction(meshes_dir, sample_id)
     if "joints_cam" in p:
-        row["hje_cm"] = M.hand_joint_error(p["joints_cam"], targets["joints_cam"])
+        row["hje_cm"] = P.joint_error(p["joints_cam"], targets["joints_cam"], proto)
     else:
         notes.append("no predicted joints (<id>_pred.json joints_cam): Hje skipped")
-    if "object_translation_wrist" in p:
-        row["ote_cm"] = M.object_translation_error(p["object_translation_wrist"],
-                                                   targets["object_translation_wrist"])
+    centre = P.object_centre_wrist(
+        proto, dataset=targets.get("dataset", ""),
+        centroid_wrist=targets["object_translation_wrist"],
+        object_transform=targets.get("object_transform"), wrist_cam=targets["wrist_cam"],
+        object_rest_box=rest_box) if "object_translation_wrist" in p else None
+    if centre is not None:
+        row["ote_cm"] = M.object_translation_error(p["object_translation_wrist"], centre)
+    elif "object_translation_wrist" in p:
+        notes.append("Ote skipped: gSDF's DexYCB centre is the posed centre of the object's "
+                     "rest-frame box, which this build does not store (object_rest_box: "
+                     "rebuild) and no ground-truth object mesh was given (--gt or the "
+                     "dataset roots)")
     else:
         notes.append("no predicted object translation (<id>_pred.json "
                      "object_translation_wrist): Ote skipped")
 
     if pred["hand"] is not None and pred["obj"] is not None:
         try:
-            it = M.interaction_metrics(*pred["hand"], *pred["obj"], voxel_size=voxel_size)
+            it = P.interaction(*pred["hand"], *pred["obj"], protocol=proto,
+                               voxel_size=voxel_size)
         except MeshError as exc:
             notes.append(f"interaction metrics not computable: {exc}")
         else:
@@ -247,8 +272,9 @@ def evaluate_meshes(meshes_dir, build_dir, *, ground_truth=None,
                     n_points: int = METRIC_SURFACE_POINTS, seed: int = 0,
                     voxel_size: float = METRIC_VOXEL_SIZE_M, sample_ids=None,
                     limit: int | None = None, workers: int = 1,
-                    progress: Callable[[int, int], None] | None = None) -> dict:
-    """The AlignSDF metrics of reconstructed meshes against a (test) build.
+                    progress: Callable[[int, int], None] | None = None,
+                    protocol="sdfprep") -> dict:
+    """The AlignSDF metrics (and gSDF's F-scores) of reconstructed meshes against a build.
 
     Parameters
     ----------
@@ -275,12 +301,15 @@ def evaluate_meshes(meshes_dir, build_dir, *, ground_truth=None,
         Processes (spawned, one native thread each); 1 evaluates in this process.
     progress : callable, optional
         ``progress(done, total)`` after each sample.
+    protocol : str or Protocol
+        Whose conventions the metrics follow (:data:`sdfprep.train.protocols.PROTOCOLS`):
+        ``"sdfprep"`` (default), ``"alignsdf"`` or ``"gsdf"``.
 
     Returns
     -------
     dict
         ``meshes_dir``, ``build_dir``, ``dataset``, ``split``, ``settings`` (points, seed,
-        voxel size, ground truth), ``units``, ``samples`` (one row per sample, see
+        voxel size, ground truth, protocol), ``units``, ``samples`` (one row per sample, see
         :func:`evaluate_sample`), ``summary`` (:func:`summarise`) and ``notes``.
 
     Raises
@@ -301,6 +330,7 @@ def evaluate_meshes(meshes_dir, build_dir, *, ground_truth=None,
         raise ConfigError(f"voxel_size must be > 0 (metres), got {voxel_size!r}")
     if isinstance(workers, bool) or int(workers) != workers or workers < 1:
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
+    proto = P.get_protocol(protocol)
     gt = _check_ground_truth(ground_truth)
     index, targets = _build_targets(build_dir)
     by_id = {t["sample_id"]: t for t in targets}
@@ -328,9 +358,13 @@ def evaluate_meshes(meshes_dir, build_dir, *, ground_truth=None,
         raise DatasetError(f"{meshes_dir}: no predicted mesh or <id>_pred.json for any of the "
                            f"{len(targets)} evaluated samples of {build_dir}; wrong directory?")
     if gt is None:
-        notes.append("no ground-truth meshes given: Hse, Hve and Ose are not computed")
+        notes.append("no ground-truth meshes given: Hse, Hve, Ose and the F-scores are not "
+                     "computed")
+    if proto.rotation_fit == "none":
+        notes.append(f"protocol {proto.name}: no Hve (its evaluation aligns nothing)")
 
-    kw = {"n_points": int(n_points), "seed": int(seed), "voxel_size": float(voxel_size)}
+    kw = {"n_points": int(n_points), "seed": int(seed), "voxel_size": float(voxel_size),
+          "protocol": proto}
     tasks = [(t["sample_id"], str(meshes_dir), t, gt, kw) for t in targets]
     rows: list[dict] = []
     if workers == 1 or len(tasks) <= 1:
@@ -358,7 +392,7 @@ def evaluate_meshes(meshes_dir, build_dir, *, ground_truth=None,
         "meshes_dir": str(meshes_dir), "build_dir": str(build_dir),
         "dataset": index.dataset, "split": index.split,
         "settings": {"n_points": int(n_points), "seed": int(seed),
-                     "voxel_size_m": float(voxel_size),
+                     "voxel_size_m": float(voxel_size), "protocol": proto.name,
                      "ground_truth": (str(gt) if isinstance(gt, Path) else
                                       (repr(gt) if gt is not None else None))},
         "units": {key: ("true/false per sample, % of samples in the summary"

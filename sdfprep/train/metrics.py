@@ -34,6 +34,7 @@ the order of the point spacing squared).
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,9 @@ CM2 = CM * CM
 CM3 = CM * CM * CM
 #: Sampling streams: a predicted mesh and its ground truth share one.
 HAND_STREAM, OBJECT_STREAM = 0, 1
+#: Added to a stream for a ground truth sampled independently of its prediction (the
+#: AlignSDF and gSDF protocols, :mod:`sdfprep.train.protocols`).
+GT_STREAM_OFFSET = 2
 #: Joints of a hand (the datasets' order, 0 = wrist).
 N_JOINTS = 21
 
@@ -604,3 +608,65 @@ def interaction_metrics(hand_vertices, hand_faces, object_vertices, object_faces
     cd = contact_distances(hsdf.vertices, hsdf.faces, osdf.vertices, osdf.faces,
                            hand_single=hsdf.single, object_single=osdf.single)
     return Interaction(pd, pd > 0.0, iv, bool(cd.intersecting))
+
+
+# --------------------------------------------------------------------------- F-scores
+#: gSDF's F-score thresholds (``_evaluate``: 0.1, 0.5 and 1.0 on points in cm), metres.
+FSCORE_HAND_THRESHOLDS_M = (0.001, 0.005)
+FSCORE_OBJECT_THRESHOLDS_M = (0.005, 0.01)
+
+
+def nearest_distances(a, b, workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Both directed nearest-neighbour distances of two point sets.
+
+    Parameters
+    ----------
+    a : (N, 3) array_like
+    b : (M, 3) array_like
+        Same frame and unit.
+    workers : int
+        KD-tree query threads.
+
+    Returns
+    -------
+    d_ab : (N,) float64
+        Distance of each point of ``a`` to its nearest point of ``b`` (input unit).
+    d_ba : (M,) float64
+        The same from ``b`` to ``a``.
+    """
+    a = _points(a, "a")
+    b = _points(b, "b")
+    return (cKDTree(b).query(a, workers=workers)[0], cKDTree(a).query(b, workers=workers)[0])
+
+
+def fscore(d_pred_to_gt, d_gt_to_pred, threshold: float) -> float:
+    """F-score at one threshold: harmonic mean of precision and recall.
+
+    ``precision = mean(d_pred_to_gt < threshold)`` (predicted points within the threshold of
+    the ground truth), ``recall = mean(d_gt_to_pred < threshold)``, both strict, and
+    ``F = 2 P R / (P + R)`` (0 when both are 0). gSDF's ``_evaluate`` adds 1e-7 to the
+    denominator, which changes F by less than 1e-7 relative.
+
+    Parameters
+    ----------
+    d_pred_to_gt : (N,) array_like
+        Nearest-neighbour distances, predicted points -> ground-truth points.
+    d_gt_to_pred : (M,) array_like
+        The other direction, same unit.
+    threshold : float
+        Same unit as the distances.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
+    if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
+        raise ConfigError(f"F-score threshold must be a finite number > 0, got {threshold!r}")
+    dp = np.asarray(d_pred_to_gt, np.float64)
+    dr = np.asarray(d_gt_to_pred, np.float64)
+    if dp.ndim != 1 or dr.ndim != 1 or len(dp) == 0 or len(dr) == 0:
+        raise ConfigError("F-score needs two non-empty 1-D arrays of distances")
+    p = float(np.mean(dp < threshold))
+    r = float(np.mean(dr < threshold))
+    return 0.0 if p + r == 0 else 2.0 * p * r / (p + r)
