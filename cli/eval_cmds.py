@@ -3,14 +3,12 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 from pathlib import Path
 
 import click
 
-from sdfprep.errors import DatasetError
 from sdfprep.tolerances import METRIC_SURFACE_POINTS, METRIC_VOXEL_SIZE_M
 
 log = logging.getLogger("sdfprep.cli")
@@ -18,13 +16,11 @@ log = logging.getLogger("sdfprep.cli")
 
 def _build_identity(build_dir: Path) -> dict:
     """``dataset``, ``split`` and ``reader_options`` of a build (its ``build.json``)."""
-    path = build_dir / "build.json"
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-        return {"dataset": str(d["dataset"]), "split": str(d["split"]),
-                "reader_options": dict(d.get("reader_options") or {})}
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DatasetError(f"{path}: cannot read the build's dataset and split ({exc})") from exc
+    from sdfprep.store.records import read_build_json
+
+    d = read_build_json(build_dir / "build.json")
+    return {"dataset": d["dataset"], "split": d["split"],
+            "reader_options": dict(d.get("reader_options") or {})}
 
 
 def _ground_truth(build_dir: Path, gt_dir, obman_root, shapenet_root, dexycb_root, mano_root):
@@ -120,9 +116,21 @@ def _fmt(v) -> str:
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
               help="The JSON written (per-sample rows and summary). [default: "
                    "MESHES_DIR/metrics.json]")
+@click.option("--protocol", type=click.Choice(["sdfprep", "alignsdf", "gsdf"]),
+              default="sdfprep", show_default=True,
+              help="Whose conventions: sdfprep (the papers' definitions, exact: Hse/Hve "
+                   "fitted by chamfer ICP, Ose with the hand's fit, Ote of the vertex "
+                   "centroid, Pd sign x distance, Iv always); alignsdf (its evaluate.py: "
+                   "ICP_T_S, trimesh ICP for Hve, Ose with the object's own fit, Ote of the "
+                   "model origin); gsdf (its _evaluate and eval_contact.py: no alignment, "
+                   "Hje in the camera frame, Ote of obj_center_3d, Pd with libigl's "
+                   "(1 - 2w) x distance, Pd/Iv only when a hand vertex is inside). F-scores "
+                   "(gSDF's, unaligned) under all three. docs/train.md, 'Protocols'.")
 def evaluate_cmd(meshes_dir, build_dir, gt_dir, obman_root, shapenet_root, dexycb_root,
-                 mano_root, n_points, seed, voxel_mm, limit, workers, out_file) -> None:
-    """AlignSDF's metrics (Hse, Hve, Ose, Hje, Ote, Cr, Pd, Iv) of reconstructed meshes."""
+                 mano_root, n_points, seed, voxel_mm, limit, workers, out_file,
+                 protocol) -> None:
+    """AlignSDF's metrics (Hse, Hve, Ose, Hje, Ote, Cr, Pd, Iv) and gSDF's F-scores of
+    reconstructed meshes."""
     from sdfprep._files import atomic_write_json
     from sdfprep.train.evaluate import evaluate_meshes
 
@@ -132,13 +140,14 @@ def evaluate_cmd(meshes_dir, build_dir, gt_dir, obman_root, shapenet_root, dexyc
     try:
         result = evaluate_meshes(meshes_dir, build_dir, ground_truth=gt, n_points=n_points,
                                  seed=seed, voxel_size=voxel_mm / 1e3, limit=limit,
-                                 workers=workers, progress=bar)
+                                 workers=workers, progress=bar, protocol=protocol)
     finally:
         bar.close()
     out = Path(out_file) if out_file else Path(meshes_dir) / "metrics.json"
     atomic_write_json(out, result, indent=1)
     n = len(result["samples"])
-    click.echo(f"{result['dataset']} {result['split']}: {n} samples evaluated")
+    click.echo(f"{result['dataset']} {result['split']}: {n} samples evaluated "
+               f"(protocol {protocol})")
     click.echo(f"  {'metric':<10} {'value':>10}  {'unit':<5} statistic (samples, missing)")
     for v in result["summary"].values():
         click.echo(f"  {v['name']:<10} {_fmt(v['value']):>10}  {v['unit']:<5} {v['statistic']} "

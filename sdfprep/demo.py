@@ -22,6 +22,7 @@ import logging
 import os
 from pathlib import Path
 
+from ._files import Target
 from .datasets.obman import ObManReader
 from .pipeline.config import BuildConfig
 from .pipeline.run import run_build
@@ -44,6 +45,9 @@ def build_synthetic_obman(root: str | os.PathLike, n_samples: int, config: Build
         The tree's paths and ground truth, the build's output directory, the build report.
     """
     root = Path(root)
+    target = Target(root)
+    for name in ("data", build_name):  # neither folder may be a link planted in root
+        target.dir(name)
     synthetic = write_synthetic_obman(root / "data", n_samples=n_samples, split="train",
                                       seed=seed)
     out = root / build_name

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._files import is_empty_dir
+from ._files import Target, atomic_open, atomic_write, is_empty_dir, plain_name
 from ._optional import require
 from .errors import ConfigError, DatasetError
 from .store import ShardReader, resolve_source
@@ -63,18 +63,25 @@ SAMPLE_ID_PATTERN = re.compile(r"[0-9]{8}")
 
 
 def checked_sample_id(sid, where: str) -> str:
-    """``sid`` if it is a plain 8-digit id, else a DatasetError naming ``where``."""
+    """``sid`` if it is an 8-digit id, which is also a plain name
+    (:func:`sdfprep._files.plain_name`, the check every name from a record passes), else a
+    DatasetError naming ``where``."""
     if not isinstance(sid, str) or SAMPLE_ID_PATTERN.fullmatch(sid) is None:
-        raise DatasetError(f"{where}: sample id {sid!r} is not an 8-digit id; refusing to use "
+        shown = repr(sid)[:80]
+        raise DatasetError(f"{where}: sample id {shown} is not an 8-digit id; refusing to use "
                            "it as a file name")
-    return sid
+    return plain_name(sid, f"{where}: sample id")
 
 
-def _inside(root: Path, path: Path) -> Path:
-    """``path`` if it resolves inside ``root`` (defence in depth after the id check)."""
-    if not path.resolve().is_relative_to(root.resolve()):
-        raise DatasetError(f"{path}: resolves outside the export directory {root}")
-    return path
+def checked_names(index, source) -> None:
+    """The build's dataset and split names, which become export file names
+    (``splits/<dataset>_<split>_<n>.json``), checked to be plain names before anything is
+    written; a DatasetError naming the file they came from (the manifest, or a shard)."""
+    src = Path(os.fspath(source))
+    where = src / "manifest.json" if src.is_dir() else (
+        index.shard_paths[0] if index.shard_paths else src)
+    plain_name(index.dataset, f"{where}: field 'dataset'")
+    plain_name(index.split, f"{where}: field 'split'")
 
 
 def _check_target(to: Path, overwrite: bool) -> None:
@@ -93,31 +100,70 @@ def _check_target(to: Path, overwrite: bool) -> None:
                     "are replaced, others stay", to)
 
 
+# Export files are not fsynced one by one (100k samples, 5 files each): an export cut by a
+# crash is rerun; each file is still whole or absent, under its final name or not at all.
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    """``data`` to ``path`` (from :meth:`Target.path`: its folders checked) under a unique
+    temporary name, renamed; a link at either name is never followed."""
+    atomic_write(path, data, fsync=False)
 
 
 def _save_npz(path: Path, **arrays) -> None:
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)  # uncompressed, as the reference's cnpy files
-    os.replace(tmp, path)
+    """``np.savez`` (uncompressed, as the reference's cnpy files) written as
+    :func:`_atomic_write`."""
+    with atomic_open(path, "wb", fsync=False) as fh:
+        np.savez(fh, **arrays)
 
 
-def _box(points: np.ndarray) -> np.ndarray:
-    """(9, 3): centre of the axis-aligned box of ``points`` then its 8 corners."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
+def box_of(lo, hi) -> np.ndarray:
+    """(9, 3) float64: the centre of the axis-aligned box ``[lo, hi]`` ((3,) each) then its
+    8 corners, x slowest, z fastest (the AlignSDF export's ``obj_*corners_3d`` rows)."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                         for z in (lo[2], hi[2])])
     return np.vstack([(lo + hi) / 2.0, corners])
+
+
+def polar_rotation(T) -> np.ndarray:
+    """(3, 3) float64: the rotation of the polar decomposition of ``T[:3, :3]`` (the object
+    pose without its scale; gSDF's ``scipy.linalg.polar``), a proper rotation as the build's
+    ``object_rotation`` (stored in float32), recomputed here in float64."""
+    u, _, vt = np.linalg.svd(np.asarray(T, np.float64)[:3, :3])
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        u[:, -1] *= -1
+        R = u @ vt
+    return R
+
+
+#: What a build made before ``samples/object_rest_box`` existed is told.
+REBUILD_FOR_BOXES = (
+    "built before sdfprep stored the object's box (samples/object_rest_box), so the "
+    "exported object boxes would not be the mesh's: rebuild it (the same build command "
+    "with --overwrite), or export with --shapenet-root (ObMan) / --dexycb-root (DexYCB) "
+    "to read the object models")
+
+
+def check_object_boxes(index, n: int, object_vertices=None, object_models=None) -> None:
+    """Before anything is written: every shard of the first ``n`` samples of ``index`` stores
+    the object boxes, or they can be computed (``object_vertices`` / ``object_models``);
+    else a DatasetError naming the shard, with :data:`REBUILD_FOR_BOXES`."""
+    if object_vertices is not None or object_models is not None:
+        return
+    reader = ShardReader(index.shard_paths)
+    try:
+        for k in sorted({int(index.shard[i]) for i in range(n)}):
+            if "object_rest_box" not in reader.file(k)["samples"]:
+                raise DatasetError(f"{index.shard_paths[k]}: {REBUILD_FOR_BOXES}")
+    finally:
+        reader.close()
 
 
 class _Sample:
     """Everything one kept sample exports, computed from its shard rows (float64)."""
 
     def __init__(self, reader: ShardReader, k: int, row: int, dataset: str,
-                 object_vertices=None, sample_id: str = ""):
+                 object_vertices=None, sample_id: str = "", object_models=None):
         m = reader.meta(k)
         pts, lab, tri, self.bounds = reader.sample_blocks(k, row, labels=True, triangles=True)
         self.points = pts.astype(np.float64)
@@ -139,17 +185,22 @@ class _Sample:
         self.joints_cam = m["joints_cam"][row].astype(np.float64)
         self.coords_3d = self.joints_cam @ E.T
         T = m["object_transform"][row].astype(np.float64)
-        Ro = m["object_rotation"][row].astype(np.float64)
-        meta_json = reader.meta_json(k, row)
+        self.object_transform = T
+        self.rotation = Ro = polar_rotation(T)
         if object_vertices is not None:
-            v_cam = np.asarray(object_vertices(sample_id, meta_json), np.float64)
-        else:  # proxy: the sampled points inside the object (within ~mm of its surface)
-            inside = self.points[:, 4] <= 0
-            if not inside.any():
-                raise DatasetError(f"sample {sample_id}: no point inside the object")
-            v_cam = self.points[inside, :3] + self.wrist
-        rest = (v_cam - T[:3, 3]) @ Ro  # rotation undone, scale kept (Ro^T (x - t))
-        rest_box = _box(rest)
+            v_cam = np.asarray(object_vertices(sample_id, reader.meta_json(k, row)),
+                               np.float64)
+            rest = (v_cam - T[:3, 3]) @ Ro  # rotation undone, scale kept (Ro^T (x - t))
+            self.rest_lo, self.rest_hi = rest.min(axis=0), rest.max(axis=0)
+        elif "object_rest_box" in m:
+            self.rest_lo, self.rest_hi = m["object_rest_box"][row].astype(np.float64)
+        else:  # a build without stored boxes: the models (check_object_boxes allowed it)
+            model_id = m["object_model_id"][row].decode()
+            v_rest = np.asarray(object_models(model_id)[0], np.float64)
+            v_cam = v_rest @ T[:3, :3].T + T[:3, 3]
+            rest = (v_cam - T[:3, 3]) @ Ro
+            self.rest_lo, self.rest_hi = rest.min(axis=0), rest.max(axis=0)
+        rest_box = box_of(self.rest_lo, self.rest_hi)
         self.obj_rest_corners_3d = rest_box
         self.obj_corners_3d = (rest_box @ Ro.T + T[:3, 3]) @ E.T
         E4 = np.eye(4)
@@ -188,9 +239,9 @@ class _Sample:
         return d
 
 
-def _write_splits(to: Path, dataset: str, split: str, ids: list, rgb_prefix: str) -> dict:
-    d = to / "splits"
-    d.mkdir(parents=True, exist_ok=True)
+def _write_splits(target: Target, dataset: str, split: str, ids: list,
+                  rgb_prefix: str) -> dict:
+    d = target.dir("splits")
     files = {
         # AlignSDF experiments/splits/<ds>_<n>k.json: {"<dataset>": {}, "<split>": [ids]}
         "alignsdf": d / f"{dataset}_{split}_{len(ids)}.json",
@@ -209,7 +260,7 @@ def _write_splits(to: Path, dataset: str, split: str, ids: list, rgb_prefix: str
 
 def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=None,
                     rgb_prefix: str | None = None, limit: int | None = None,
-                    progress=None, overwrite: bool = False) -> dict:
+                    progress=None, overwrite: bool = False, object_models=None) -> dict:
     """Write a build in AlignSDF's per-sample layout (``sdf_hand``, ``sdf_obj``, ``norm``,
     ``meta``, ``rgb``, split files).
 
@@ -224,8 +275,8 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
         Write ``rgb/<id>.jpg`` from the embedded JPEGs (a build with ``--no-images`` has none).
     object_vertices : callable, optional
         ``f(sample_id, meta_json_dict) -> (V, 3)`` posed object vertices in the camera frame
-        (metres) for exact ``obj_corners_3d`` boxes. Default: the box of the sampled points
-        inside the object (a few mm inside the true box).
+        (metres) to take the object boxes from. Default: the box the build stored
+        (``samples/object_rest_box``: every vertex of the posed object mesh).
     rgb_prefix : str, optional
         Prefix of the paths in the ``filenames`` list; default ``data/<dataset>/<split>/rgb``.
     limit : int, optional
@@ -235,11 +286,21 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
     overwrite : bool
         Write into a non-empty ``to_dir``: files of the same names are replaced, other files
         stay (so two exports may mix).
+    object_models : callable, optional
+        ``f(object_model_id) -> (vertices (V, 3) model frame, faces (F, 3))``
+        (:class:`sdfprep.export_models.ObjectModels`): the boxes of a build made before the
+        boxes were stored, from the models posed with the stored transform.
 
     Returns
     -------
     dict
         ``samples`` (count), ``to_dir``, ``splits`` (file paths), ``dataset``, ``split``.
+
+    Raises
+    ------
+    DatasetError
+        Before anything is written: a sample id that is not 8 digits; a shard without
+        stored object boxes, unless ``object_vertices`` or ``object_models`` is given.
 
     Notes
     -----
@@ -253,23 +314,26 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
     """
     index = resolve_source(out_dir)
     n = len(index) if limit is None else min(limit, len(index))
+    checked_names(index, out_dir)
     for i in range(n):  # every id checked before anything is written
         checked_sample_id(index.sample_id[i], index.shard_paths[int(index.shard[i])])
+    check_object_boxes(index, n, object_vertices, object_models)
     to = Path(to_dir)
     _check_target(to, overwrite)
+    target = Target(to)
     for d in ("sdf_hand", "sdf_obj", "norm", "meta") + (("rgb",) if images else ()):
-        (to / d).mkdir(parents=True, exist_ok=True)
+        target.dir(d)
     reader = ShardReader(index.shard_paths)
     ids = []
     try:
         for i in range(n):
             sid = index.sample_id[i]
             k, row = int(index.shard[i]), int(index.row[i])
-            s = _Sample(reader, k, row, index.dataset, object_vertices, sid)
-            _save_npz(_inside(to, to / "sdf_hand" / f"{sid}.npz"), **s.npz("hand"))
-            _save_npz(_inside(to, to / "sdf_obj" / f"{sid}.npz"), **s.npz("obj"))
-            _save_npz(_inside(to, to / "norm" / f"{sid}.npz"), offset=s.offset, scale=s.scale)
-            _atomic_write(_inside(to, to / "meta" / f"{sid}.pkl"),
+            s = _Sample(reader, k, row, index.dataset, object_vertices, sid, object_models)
+            _save_npz(target.path(f"sdf_hand/{sid}.npz"), **s.npz("hand"))
+            _save_npz(target.path(f"sdf_obj/{sid}.npz"), **s.npz("obj"))
+            _save_npz(target.path(f"norm/{sid}.npz"), offset=s.offset, scale=s.scale)
+            _atomic_write(target.path(f"meta/{sid}.pkl"),
                           pickle.dumps(s.meta(index.dataset), protocol=3))
             if images:
                 jpg = reader.payload(k, "images", row)
@@ -277,14 +341,14 @@ def export_alignsdf(out_dir, to_dir, *, images: bool = True, object_vertices=Non
                     raise DatasetError(f"{index.shard_paths[k]}: sample {sid} has no embedded "
                                        "image (built with --no-images?); export with "
                                        "images=False")
-                _atomic_write(_inside(to, to / "rgb" / f"{sid}.jpg"), jpg)
+                _atomic_write(target.path(f"rgb/{sid}.jpg"), jpg)
             ids.append(sid)
             if progress is not None:
                 progress(i + 1, n)
     finally:
         reader.close()
     prefix = rgb_prefix or f"data/{index.dataset}/{index.split}/rgb"
-    splits = _write_splits(to, index.dataset, index.split, ids, prefix)
+    splits = _write_splits(target, index.dataset, index.split, ids, prefix)
     log.info("exported %d samples of %s %s to %s (AlignSDF layout)", len(ids), index.dataset,
              index.split, to)
     return {"samples": len(ids), "to_dir": str(to), "splits": splits,
@@ -308,37 +372,40 @@ def _lmdb_sdf(s: _Sample, mesh: str) -> tuple[np.ndarray, int, int]:
 
 
 def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertices=None,
-                     map_size: int = 1 << 40, overwrite: bool = False) -> dict:
+                     map_size: int = 1 << 40, overwrite: bool = False,
+                     object_models=None) -> dict:
     """Write gSDF/AlignSDF's LMDB packing (AlignSDF ``tools/create_lmdb.py``): ``sdf_hand.lmdb``,
     ``sdf_obj.lmdb`` (float32 (20000, 6) per id: rows pos then neg, zero-padded; hand:
     [x, y, z, sdf_hand, sdf_obj, coarse label], object: [x, y, z, sdf_hand, sdf_obj, hand
     coarse label]), ``norm.lmdb`` (float32 (4,) offset + scale), ``meta.lmdb`` (float32
     (61, 3)), ``rgb.lmdb`` (decoded BGR uint8 pixels, as ``cv2.imread``), each with a
     ``meta_info.json``. Needs the ``lmdb`` package. ``to_dir`` must be new or empty
-    (ConfigError otherwise) unless ``overwrite``."""
+    (ConfigError otherwise) unless ``overwrite``. The object boxes, ``object_vertices`` and
+    ``object_models`` as in :func:`export_alignsdf`."""
     lmdb = require("lmdb")
     index = resolve_source(out_dir)
     n = len(index) if limit is None else min(limit, len(index))
     for i in range(n):  # ids become LMDB keys and split-file entries: checked first
         checked_sample_id(index.sample_id[i], index.shard_paths[int(index.shard[i])])
+    check_object_boxes(index, n, object_vertices, object_models)
     to = Path(to_dir)
     _check_target(to, overwrite)
-    to.mkdir(parents=True, exist_ok=True)
+    target = Target(to)
     names = ("sdf_hand", "sdf_obj", "norm", "meta", "rgb")
-    envs = {nm: lmdb.open(str(to / f"{nm}.lmdb"), map_size=map_size) for nm in names}
+    # checked, then opened right away: data.mdb / lock.mdb are never links
+    dirs = {nm: target.lmdb_dir(f"{nm}.lmdb") for nm in names}
+    envs = {nm: lmdb.open(str(d), map_size=map_size) for nm, d in dirs.items()}
     info = {nm: {"name": f"{nm}.lmdb", "keys": []} for nm in names}
     for nm in ("sdf_hand", "sdf_obj"):
         info[nm].update(pos_num=[], neg_num=[], dim=6)
     reader = ShardReader(index.shard_paths)
     try:
-        import io
-
-        from PIL import Image
+        from ._images import decode_image
 
         for i in range(n):
             sid = index.sample_id[i]
             k, row = int(index.shard[i]), int(index.row[i])
-            s = _Sample(reader, k, row, index.dataset, object_vertices, sid)
+            s = _Sample(reader, k, row, index.dataset, object_vertices, sid, object_models)
             vals = {}
             for nm, mesh in (("sdf_hand", "hand"), ("sdf_obj", "obj")):
                 v, npos, nneg = _lmdb_sdf(s, mesh)
@@ -355,8 +422,9 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
                 K]).astype(np.float32)
             jpg = reader.payload(k, "images", row)
             if jpg:
-                with Image.open(io.BytesIO(jpg)) as im:
-                    vals["rgb"] = np.ascontiguousarray(np.asarray(im.convert("RGB"))[:, :, ::-1])
+                im = decode_image(jpg, f"{index.shard_paths[k]}: sample {sid}",
+                                  what="embedded image")
+                vals["rgb"] = np.ascontiguousarray(np.asarray(im)[:, :, ::-1])
                 info["rgb"]["shape"] = list(vals["rgb"].shape)
             for nm, v in vals.items():
                 with envs[nm].begin(write=True) as txn:
@@ -367,7 +435,7 @@ def export_gsdf_lmdb(out_dir, to_dir, *, limit: int | None = None, object_vertic
         for e in envs.values():
             e.close()
     for nm in names:
-        _atomic_write(to / f"{nm}.lmdb" / "meta_info.json", json.dumps(info[nm]).encode())
+        _atomic_write(target.path(f"{nm}.lmdb/meta_info.json"), json.dumps(info[nm]).encode())
     return {"samples": n, "to_dir": str(to), "dataset": index.dataset, "split": index.split}
 
 
@@ -382,11 +450,21 @@ def export(out_dir, to_dir, format: str = "alignsdf", *, overwrite: bool = False
     evaluate this export with (the value for the reference's ``SdfScaleFactor``): this
     build's own, or with ``scale_from`` the one of that build (a test split takes its train
     split's).
+
+    ``shapenet_root`` / ``dexycb_root`` (keywords): for ``alignsdf`` and ``gsdf-lmdb`` the
+    object models (:class:`sdfprep.export_models.ObjectModels`) a build made before the
+    object boxes were stored needs; ``gsdf`` takes them itself (its evaluation meshes).
     """
     from .store import scale_factor_of
 
     if format not in FORMATS:
         raise ConfigError(f"export format must be one of {FORMATS}, got {format!r}")
+    if format != "gsdf":
+        roots = {k: kwargs.pop(k) for k in ("shapenet_root", "dexycb_root") if k in kwargs}
+        if any(v is not None for v in roots.values()) and kwargs.get("object_models") is None:
+            from .export_models import ObjectModels
+
+            kwargs["object_models"] = ObjectModels(**roots)
     source = scale_from if scale_from is not None else out_dir
     factor = scale_factor_of(source) if Path(source).is_dir() else None
     if format == "alignsdf":
@@ -398,7 +476,7 @@ def export(out_dir, to_dir, format: str = "alignsdf", *, overwrite: bool = False
     else:
         result = export_gsdf_lmdb(out_dir, to_dir, overwrite=overwrite, **kwargs)
     if factor is not None:
-        _atomic_write(Path(to_dir) / "sdfprep_scale_factor.json", json.dumps(
+        _atomic_write(Target(to_dir).path("sdfprep_scale_factor.json"), json.dumps(
             {"scale_factor": factor, "from_build": str(source),
              "note": "the dataset scale factor (the reference's SdfScaleFactor) of the build "
                      "named in from_build"}, indent=1).encode())

@@ -33,8 +33,11 @@ DexYCB::
 
 The norm files are read by the ``preprocess/cocoify_*.py`` scripts only (they copy ``scale``
 and ``offset`` into the annotation); segmentations (``segm``/``seg_<setup>``, used only with
-``cfg.use_inria_aug``, default False) and the evaluation meshes (``mesh_hand``/``mesh_obj``)
-are not written: a build holds neither.
+``cfg.use_inria_aug``, default False) are not written: a build holds none. The evaluation
+meshes: ObMan ``data/<stage>/mesh_hand/<k>.obj`` and ``mesh_obj/<k>.obj``, DexYCB
+``data/mesh_data/mesh_hand/<k>.obj`` and ``mesh_obj/<k>.obj`` (``_evaluate``, and the
+test-time ICP of ``recon.py`` with ``chamfer_optim``), camera frame, metres: the hand with
+``closed_fmano.npy``'s faces, the object posed by ``affine_transform`` / ``pose_y``.
 
 **When**: ``datasets/sdf_dataset.py::SDFDataset`` (and ``base_dataset.py``) opens the LMDBs
 only with ``cfg.use_lmdb`` (default False, ``playground/*/config.py``) and only in training
@@ -110,16 +113,26 @@ With ``dexycb_root`` (the DexYCB folder, ``$DEX_YCB_DIR``) the export is what gS
 byte to gSDF's paths, the original camera (``intrinsics/<serial>_640x480.yml``) as
 ``fx``..``cy``, ``bbox`` in the original pixels, and the image LMDB's patch cut from the
 original (at full resolution: the crop holds 480 x 480 original pixels in 256 x 256).
-Object boxes come from the sampled points inside the object unless ``object_vertices`` is
-given (as in :func:`sdfprep.export.export_alignsdf`), which for DexYCB also moves
-``obj_transform``'s origin by the box-centre error (a few mm). ``hand_trans`` needs the MANO
+Object boxes are the mesh's, exactly as ``cocoify_*`` computes them: the build stores the
+box of every object vertex in the rest frame (``samples/object_rest_box``) and the export
+poses it with the stored transform (float64; ObMan the polar rotation, DexYCB
+``pose_y``'s own). A build made before that field is refused with a message to rebuild,
+unless ``shapenet_root`` / ``dexycb_root`` (``object_models``) lets the export read the
+models. Test stages get the evaluation meshes (``eval_meshes``; they need ``mano_root``
+and the models): the object is its model posed with the stored transform (what cocoify
+writes); the hand is MANO of the stored pose and shape (DexYCB: ``pose_m``'s hand, moved
+by ``wrist - J_0(betas)``: the label's wrist, within the build's 1 mm plausibility bound,
+in practice float rounding; ObMan: the MANO fit of ``verts_3d`` with the fit's own
+translation, off the dataset's ``verts_3d`` by the stored ``mano_fit_error``, RMS), closed
+with gSDF's 14 wrist triangles. Split names are never all digits (gSDF's yacs config would
+read ``'20'`` as an integer): the published name (``87k``, ``6k``, ``29k``, ``5k``) for a
+whole build of a published ``--ids`` list, else ``sdfprep<n>``. ``hand_trans`` needs the MANO
 model (``mano_root``): ``wrist - J_0(betas)``; without it, it is written as ``null`` (the
 loader reads it as NaN and never uses it).
 """
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import os
@@ -129,18 +142,20 @@ from pathlib import Path
 
 import numpy as np
 
+from ._files import Target
 from ._optional import require
 from .datasets.dexycb.splits import SUBJECTS
 from .errors import ConfigError, DatasetError
 from .export import (
     _atomic_write,
     _check_target,
-    _inside,
     _lmdb_sdf,
     _Sample,
     _save_npz,
+    check_object_boxes,
     checked_sample_id,
 )
+from .export_models import obj_bytes
 from .store import ShardReader, resolve_source
 
 log = logging.getLogger(__name__)
@@ -168,6 +183,9 @@ DEXYCB_SERIAL = re.compile(r"[0-9]{1,32}")
 DEXYCB_KEY = re.compile(r"(?:[1-9]|10)_[0-9]{8}_[0-9]{6}_[0-9]{1,32}_[0-9]{1,9}")
 #: The ``<tag>`` of ``splits/<stage>_<tag>.json``: no ``_`` (the loader splits on it).
 SPLIT_TAG = re.compile(r"[A-Za-z0-9.-]{1,64}")
+#: The id-list forms of the published lists (``sdfprep.datasets.idlists``): a build of one
+#: of them, exported whole, gets the published split name.
+PUBLISHED_ID_LIST_FORMS = ("alignsdf_train", "alignsdf_filenames", "gsdf_split")
 #: Black border added before resampling a patch (OpenCV's constant border, see gsdf_patch).
 _PAD = 2
 #: Samples per LMDB write transaction.
@@ -203,8 +221,22 @@ class GsdfLayout:
         """True when gSDF reads SDF samples for this stage (train stages only)."""
         return self.stage == "train" if self.dataset == "obman" else "train" in self.stage
 
+    @property
+    def evaluated(self) -> bool:
+        """True for the stages gSDF tests and evaluates on (not train): they get the
+        ground-truth meshes its ``_evaluate`` (and its test-time ICP) opens."""
+        return not self.reads_sdf
+
     def annotation(self) -> str:
         return f"{self.dataset}_{self.stage}.json"
+
+    def mesh(self, kind: str, key: str) -> str:
+        """``kind`` = ``mesh_hand`` or ``mesh_obj``: the ground-truth mesh ``_evaluate``
+        opens (ObMan ``data/<stage>/<kind>/<key>.obj``, DexYCB
+        ``data/mesh_data/<kind>/<key>.obj``)."""
+        if self.dataset == "obman":
+            return f"data/{self.stage}/{kind}/{key}.obj"
+        return f"data/mesh_data/{kind}/{key}.obj"
 
     def split_file(self, tag: str) -> str:
         return f"splits/{self.stage}_{tag}.json"
@@ -240,6 +272,43 @@ class GsdfLayout:
             return f"obman_{name}_{self.stage}"
         mode = self.stage.split("_")[0]
         return f"dexycb_{name}_{mode}_{self.setup}"
+
+
+def yacs_reads_as_text(tag: str) -> bool:
+    """True when gSDF's config library reads ``tag`` back as the same string, unquoted:
+    yacs decodes a value with ``ast.literal_eval`` (command line and yaml alike) after
+    ``yaml.safe_load`` (yaml files), so ``20``, ``1e3``, ``0x1f``, ``yes`` or ``null`` would
+    become numbers, booleans or None and fail its type check against the default
+    ``'87k'`` (``ValueError: Type mismatch``)."""
+    import ast
+
+    import yaml
+
+    try:
+        if not isinstance(ast.literal_eval(tag), str):
+            return False
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        pass
+    try:
+        return yaml.safe_load(tag) == tag
+    except yaml.YAMLError:
+        return False
+
+
+def default_split_tag(n: int, id_list: dict | None, limited: bool) -> str:
+    """The ``<tag>`` of the split file when none is given.
+
+    A build of a published id list (``--ids``: AlignSDF's or gSDF's lists), exported whole
+    (every listed id of the split kept, no ``limit``), gets the published name: the count
+    in thousands, rounded down, as gSDF names its lists (87,190 ids: ``87k``; 6,285:
+    ``6k``; DexYCB 29,656: ``29k``, 5,928: ``5k``). Anything else is ``sdfprep<n>``: never
+    all digits, which gSDF's config would read as an integer (``yacs_reads_as_text``).
+    """
+    if (id_list is not None and not limited and n >= 1000
+            and id_list.get("form") in PUBLISHED_ID_LIST_FORMS
+            and id_list.get("in_split") == n):
+        return f"{n // 1000}k"
+    return f"sdfprep{n}"
 
 
 def gsdf_layout(dataset: str, split: str) -> GsdfLayout:
@@ -284,14 +353,17 @@ def box_corners(lo, hi, bits) -> np.ndarray:
 
 
 def object_pose(s: _Sample, rotation, translation, dataset: str) -> dict:
-    """gSDF's object fields from a sample's rest box (``s.obj_rest_corners_3d``, object
-    frame with scale, rotation and translation removed) and its pose.
+    """gSDF's object fields from a sample's rest box (``s.rest_lo``, ``s.rest_hi``: the box
+    of every vertex of the object, rest frame: scale kept, rotation and translation
+    removed) and its pose, as ``cocoify_obman.get_obj_corners`` / ``cocoify_dexycb`` compute
+    them from the mesh.
 
     Parameters
     ----------
     s : _Sample
     rotation : (3, 3) float
-        Object rotation (polar factor of the model -> camera transform).
+        Object rotation: ObMan the polar factor of the model -> camera transform, DexYCB
+        the pose's own rotation (``pose_y[:, :3]``).
     translation : (3,) float
         Camera-frame translation of the model origin (metres).
     dataset : {"obman", "dexycb"}
@@ -304,7 +376,7 @@ def object_pose(s: _Sample, rotation, translation, dataset: str) -> dict:
     """
     R = np.asarray(rotation, np.float64)
     t = np.asarray(translation, np.float64)
-    lo, hi = s.obj_rest_corners_3d[1], s.obj_rest_corners_3d[-1]
+    lo, hi = s.rest_lo, s.rest_hi
     if dataset == "obman":  # origin = the model's own, scale stays in the rest box
         rest, origin = box_corners(lo, hi, OBMAN_CORNER_BITS), t
     else:  # the model frame moved to its box centre
@@ -404,19 +476,9 @@ def gsdf_patch(image, bbox, size: int = GSDF_IMAGE_SIZE) -> np.ndarray:
 def _decode_rgb(jpg: bytes, where: str, what: str = "embedded image", size=None):
     """Decoded RGB PIL image; with ``size`` (width, height) checked from the header before
     any pixel is decoded (a forged header cannot make it allocate)."""
-    from PIL import Image, UnidentifiedImageError
+    from ._images import decode_image
 
-    try:
-        with Image.open(io.BytesIO(jpg)) as im:
-            if size is not None and im.size != tuple(size):
-                raise DatasetError(f"{where}: {what} is {im.size[0]} x {im.size[1]}, expected "
-                                   f"{size[0]} x {size[1]}")
-            out = im.convert("RGB")
-            out.load()
-    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
-        raise DatasetError(f"{where}: {what} is unreadable "
-                           f"({type(exc).__name__}: {exc})") from exc
-    return out
+    return decode_image(jpg, where, what=what, size=size)
 
 
 class _Lmdb:
@@ -461,11 +523,12 @@ def _tolist(a) -> list:
     return np.asarray(a, np.float64).tolist()
 
 
-def _write_annotation(path: Path, images: list, ann_lines: Path, info: dict) -> None:
-    """The COCO file ``{"info", "images", "annotations"}`` from the annotation lines already
-    on disk (one JSON object per line), written to a temporary name and renamed."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as out, open(ann_lines, encoding="utf-8") as src:
+def _write_annotation(to: Target, rel: str, images: list, src, info: dict) -> Path:
+    """The COCO file ``{"info", "images", "annotations"}`` at ``rel`` from the annotation
+    lines already written to the scratch file ``src`` (one JSON object per line), written
+    as every file of the export (:class:`~sdfprep._files.Target`). Returns its path."""
+    src.seek(0)
+    with to.open(rel, "w") as out:
         out.write('{"info": ' + json.dumps(info) + ', "images": ')
         out.write(json.dumps(images, separators=(",", ":")))
         out.write(', "annotations": [')
@@ -474,13 +537,15 @@ def _write_annotation(path: Path, images: list, ann_lines: Path, info: dict) -> 
                 out.write(",\n")
             out.write(line.rstrip("\n"))
         out.write("]}\n")
-    os.replace(tmp, path)
+    return to.path(rel)
 
 
 def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz: bool = True,
                 object_vertices=None, mano_root=None, dexycb_root=None,
                 split_tag: str | None = None, map_size: int = 1 << 40,
-                limit: int | None = None, progress=None, overwrite: bool = False) -> dict:
+                limit: int | None = None, progress=None, overwrite: bool = False,
+                shapenet_root=None, object_models=None,
+                eval_meshes: bool | None = None) -> dict:
     """Write a build as gSDF's dataset folder ``gSDF/datasets/<dataset>/`` (the module
     docstring lists every file and field).
 
@@ -503,10 +568,11 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
         ~2 MB per sample; train stages only).
     object_vertices : callable, optional
         ``f(sample_id, meta_json) -> (V, 3)`` posed object vertices, camera frame, metres,
-        for exact object boxes (default: the box of the sampled points inside the object).
+        to take the object boxes from (default: the box the build stored,
+        ``samples/object_rest_box``, of every vertex of the object mesh).
     mano_root : path, optional
         MANO model file or folder (``MANO_RIGHT.pkl``): DexYCB ``hand_trans`` is then
-        ``wrist - J_0(betas)``, else ``null``.
+        ``wrist - J_0(betas)``, else ``null``; the hands of the evaluation meshes.
     dexycb_root : path, optional
         DexYCB builds: the DexYCB folder (``$DEX_YCB_DIR``). The images are then its original
         640 x 480 colour files (copied byte for byte), ``fx``..``cy`` its original camera and
@@ -516,7 +582,10 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
         before anything is written.
     split_tag : str, optional
         The ``<tag>`` of ``splits/<stage>_<tag>.json``, i.e. what follows ``train_`` /
-        ``train_s0_`` in gSDF's ``trainset_3d_split``; default the number of samples.
+        ``train_s0_`` in gSDF's ``trainset_3d_split``; one that gSDF's config reads back
+        as the same text unquoted (:func:`yacs_reads_as_text`). Default
+        (:func:`default_split_tag`): the published name (``87k``, ``6k``, ...) for a whole
+        build of a published id list, else ``sdfprep<n>``.
     map_size : int
         LMDB map size (bytes of address space; sparse).
     limit : int, optional
@@ -525,6 +594,18 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
         Called as ``progress(done, total)`` after each sample.
     overwrite : bool
         Write into a non-empty ``to_dir``: files of the same names are replaced, others stay.
+    shapenet_root : path, optional
+        ObMan builds: ShapeNetCore.v2, for the object meshes (and the boxes of a build made
+        before they were stored). DexYCB builds read the models from ``dexycb_root``.
+    object_models : callable, optional
+        ``f(object_model_id) -> (vertices, faces)`` in the model frame instead (default
+        :class:`sdfprep.export_models.ObjectModels` of the two roots).
+    eval_meshes : bool, optional
+        Write the ground-truth meshes gSDF's ``_evaluate`` opens (``mesh_hand/<key>.obj``,
+        ``mesh_obj/<key>.obj``, camera frame, metres): the MANO hand of the stored pose
+        (``mano_root``) with gSDF's closed wrist, and the object model posed with the stored
+        transform. Default: for the stages gSDF evaluates (not train), where both are then
+        required.
 
     Returns
     -------
@@ -537,15 +618,21 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     ------
     ConfigError
         Not an ObMan or DexYCB build, a bad ``split_tag``, a non-empty ``to_dir``,
-        ``dexycb_root`` for an ObMan build or not a directory.
+        ``dexycb_root`` for an ObMan build or not a directory, ``shapenet_root`` for a
+        DexYCB build, evaluation meshes without ``mano_root`` or the object models.
     DatasetError
         Before anything is written: a sample id that is not 8 digits, a left hand (gSDF
         reads right hands), DexYCB names gSDF's key cannot hold, two samples with one key,
-        an original image missing under ``dexycb_root``. While writing, also: an original
+        an original image missing under ``dexycb_root``, a shard without stored object
+        boxes (a build older than them) when no models can be read. While writing, also: an original
         image that is unreadable or not 640 x 480.
-        While writing: a path resolving outside ``to_dir``, a sample without an image
+        While writing: a sample without an image
         (``images=True``), an unreadable image, DexYCB metadata without the crop geometry
         or the grasped object's id.
+    ConfigError
+        While writing: a folder of ``to_dir`` (``data/``, ``splits/``, an ``.lmdb``) that
+        is a symbolic link or not a directory, an LMDB ``data.mdb`` / ``lock.mdb`` that is a
+        link (nothing is written through a link planted in the target).
     MissingDependencyError
         ``lmdb=True`` without the ``lmdb`` package.
     ModelFileError
@@ -554,10 +641,35 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     index = resolve_source(out_dir)
     layout = gsdf_layout(index.dataset, index.split)
     n = len(index) if limit is None else min(limit, len(index))
-    tag = str(n) if split_tag is None else str(split_tag)
+    if split_tag is None:
+        tag = default_split_tag(n, _id_list_of(out_dir), limit is not None and n < len(index))
+    else:
+        tag = str(split_tag)
     if SPLIT_TAG.fullmatch(tag) is None:
         raise ConfigError(f"split_tag {tag!r}: letters, digits, '.' and '-' only (gSDF splits "
                           "the split name on '_')")
+    if not yacs_reads_as_text(tag):
+        raise ConfigError(f"split_tag {tag!r}: gSDF's config (yacs) would read it unquoted as "
+                          "a number or boolean, not as the split name; use e.g. "
+                          f"'{tag}k' or 'n{tag}'")
+    if shapenet_root is not None and layout.dataset != "obman":
+        raise ConfigError(f"shapenet_root is for ObMan builds; this build is {layout.dataset!r}")
+    if object_models is None and (shapenet_root is not None or dexycb_root is not None):
+        from .export_models import ObjectModels
+
+        object_models = ObjectModels(shapenet_root=shapenet_root, dexycb_root=dexycb_root)
+    check_object_boxes(index, n, object_vertices, object_models)
+    eval_meshes = layout.evaluated if eval_meshes is None else bool(eval_meshes)
+    if eval_meshes and (mano_root is None or object_models is None):
+        root = "shapenet_root" if layout.dataset == "obman" else "dexycb_root"
+        need = " and ".join(
+            ([] if mano_root is not None else ["mano_root (--mano-root: the hands)"])
+            + ([] if object_models is not None else
+               [f"{root} (--{root.replace('_', '-')}: the objects)"]))
+        raise ConfigError(f"stage {layout.stage!r} is one gSDF evaluates: its _evaluate opens "
+                          f"{layout.mesh('mesh_hand', '<key>')} and mesh_obj/<key>.obj, "
+                          f"which need {need}; or export without them (eval_meshes=False, "
+                          "--no-eval-meshes)")
     originals = None
     if dexycb_root is not None:
         if layout.dataset != "dexycb":
@@ -578,7 +690,7 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
     try:
         keys = _checked_keys(index, reader, n, layout, originals)  # all checked before writing
         model = None
-        if mano_root is not None and layout.dataset == "dexycb":
+        if mano_root is not None and (layout.dataset == "dexycb" or eval_meshes):
             from .mano import load_mano
 
             model = load_mano(mano_root, "right")
@@ -586,10 +698,12 @@ def export_gsdf(out_dir, to_dir, *, images: bool = True, lmdb: bool = True, npz:
             log.warning("no mano_root: DexYCB hand_trans is written as null (gSDF reads it "
                         "but does not use it)")
         _check_target(to, overwrite)
-        to.mkdir(parents=True, exist_ok=True)
-        result = _write(index, reader, layout, keys, to, images=images, lmdb_mod=lmdb_mod,
+        result = _write(index, reader, layout, keys, Target(to), images=images,
+                        lmdb_mod=lmdb_mod,
                         npz=npz, object_vertices=object_vertices, model=model, tag=tag,
-                        map_size=map_size, progress=progress, originals=originals)
+                        map_size=map_size, progress=progress, originals=originals,
+                        object_models=object_models,
+                        meshes=_EvalMeshes(model, object_models) if eval_meshes else None)
     finally:
         reader.close()
     log.info("exported %d samples of %s %s to %s (gSDF layout, stage %s)", n, index.dataset,
@@ -641,8 +755,10 @@ def _annotation(s: _Sample, m: dict, row: int, extra: dict, dataset: str, sid: s
                 where: str, model, originals: bool = False) -> dict:
     """One sample's COCO annotation (gSDF's fields, camera frame, metres; see the module
     docstring); ``originals``: the camera and box of the original DexYCB image."""
-    T = m["object_transform"][row].astype(np.float64)
-    obj = object_pose(s, m["object_rotation"][row], T[:3, 3], dataset)
+    T = s.object_transform
+    # cocoify_obman takes the polar rotation of the affine transform; cocoify_dexycb the
+    # rotation of pose_y as it is
+    obj = object_pose(s, s.rotation if dataset == "obman" else T[:3, :3], T[:3, 3], dataset)
     ann = {"id": int(sid), "image_id": int(sid),
            "hand_joints_3d": _tolist(s.joints_cam),
            "hand_poses": _tolist(m["mano_pose"][row]),
@@ -668,12 +784,11 @@ def _annotation(s: _Sample, m: dict, row: int, extra: dict, dataset: str, sid: s
     return ann
 
 
-def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Path, *, images,
+def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Target, *, images,
            lmdb_mod, npz, object_vertices, model, tag, map_size, progress,
-           originals: Path | None = None) -> dict:
+           originals: Path | None = None, object_models=None, meshes=None) -> dict:
     dataset, n = layout.dataset, len(keys)
     dbs = {}
-    ann_tmp = _inside(to, to / (layout.annotation() + ".lines.tmp"))
     gsdf_images, ids = [], []
     info = {"description": "sdfprep export (format gsdf)", "dataset": dataset,
             "sdfprep_split": index.split, "stage": layout.stage,
@@ -681,14 +796,14 @@ def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Path,
     try:
         if lmdb_mod is not None:
             for name in ("sdf_hand", "sdf_obj") + (("rgb",) if images else ()):
-                p = _writable(to, layout.lmdb(name))
+                p = to.lmdb_dir(layout.lmdb(name))  # opened at once, as checked
                 dbs[name] = _Lmdb(lmdb_mod, p, layout.lmdb_name(name), name != "rgb", map_size)
-        with open(ann_tmp, "w", encoding="utf-8") as lines:
+        with to.scratch(layout.annotation() + ".lines") as lines:
             for i, key in enumerate(keys):
                 sid = index.sample_id[i]
                 k, row = int(index.shard[i]), int(index.row[i])
                 where = f"{index.shard_paths[k]}: sample {sid}"
-                s = _Sample(reader, k, row, dataset, object_vertices, sid)
+                s = _Sample(reader, k, row, dataset, object_vertices, sid, object_models)
                 extra = reader.meta_json(k, row)
                 ann = _annotation(s, reader.meta(k), row, extra, dataset, sid, where, model,
                                   originals is not None)
@@ -698,6 +813,10 @@ def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Path,
                 _save_npz(_writable(to, layout.norm_npz(key)), offset=s.offset, scale=s.scale)
                 if layout.reads_sdf:
                     _write_sdf(s, to, layout, key, dbs, npz)
+                if meshes is not None:
+                    for kind, mesh in (("mesh_hand", meshes.hand(s, reader.meta(k), row, extra)),
+                                       ("mesh_obj", meshes.object(s, reader.meta(k), row))):
+                        _atomic_write(_writable(to, layout.mesh(kind, key)), obj_bytes(*mesh))
                 if images and originals is not None:
                     _write_original_image(original_image_path(originals, extra), where, to,
                                           layout, key, ann["bbox"], dbs)
@@ -705,30 +824,71 @@ def _write(index, reader: ShardReader, layout: GsdfLayout, keys: list, to: Path,
                     _write_image(reader, k, row, where, to, layout, key, ann["bbox"], dbs)
                 if progress is not None:
                     progress(i + 1, n)
-        for db in dbs.values():
-            db.finish()
-        anno_path = _writable(to, layout.annotation())
-        _write_annotation(anno_path, gsdf_images, ann_tmp, info)
+            for db in dbs.values():
+                db.finish()
+            anno_path = _write_annotation(to, layout.annotation(), gsdf_images, lines, info)
     finally:
         for db in dbs.values():
             db.close()
-        ann_tmp.unlink(missing_ok=True)
     split_path = _writable(to, layout.split_file(tag))
     _atomic_write(split_path, json.dumps(ids, indent=1).encode())
     gsdf_split = f"{layout.stage}_{tag}".split("_", 1)[1]
-    return {"samples": n, "to_dir": str(to), "dataset": dataset, "split": index.split,
+    return {"samples": n, "to_dir": str(to.root), "dataset": dataset, "split": index.split,
             "stage": layout.stage, "gsdf_split": gsdf_split, "annotation": str(anno_path),
             "split_file": str(split_path), "lmdb": [str(db.path) for db in dbs.values()]}
 
 
-def _writable(to: Path, rel: str) -> Path:
-    """``to / rel`` checked to resolve inside ``to``, with its folder created."""
-    p = _inside(to, to / rel)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    return p
+class _EvalMeshes:
+    """The ground-truth meshes of gSDF's evaluation, from a build: camera frame (OpenCV
+    axes), metres, as ``cocoify_dexycb.py`` writes them and ``obman.py`` reads them.
+
+    The hand is the MANO hand of the stored pose and shape with gSDF's closed wrist
+    (``closed_fmano.npy``: MANO's 1538 faces and the reference's 14-triangle cap, which
+    :func:`sdfprep.mano.close_wrist` ``cap="reference"`` builds). Its translation: ObMan the
+    fit's own (``meta_json['mano_trans']``, the MANO fit of ``verts_3d``), DexYCB
+    ``wrist - J_0(betas)`` (:func:`hand_trans`). The object is its model posed with the
+    stored ``object_transform`` (the model's faces).
+    """
+
+    def __init__(self, model, object_models):
+        from .mano import close_wrist
+
+        self.model = model
+        self.faces = close_wrist(model.faces, cap="reference")
+        self.object_models = object_models
+
+    def hand(self, s: _Sample, m: dict, row: int, extra: dict):
+        from .export_models import hand_vertices
+
+        betas = m["mano_betas"][row]
+        trans = extra.get("mano_trans")
+        if trans is None:
+            trans = hand_trans(self.model, s.wrist, betas)
+        return hand_vertices(self.model, m["mano_pose"][row], betas, trans), self.faces
+
+    def object(self, s: _Sample, m: dict, row: int):
+        v, f = self.object_models(m["object_model_id"][row].decode())
+        T = s.object_transform
+        return np.asarray(v, np.float64) @ T[:3, :3].T + T[:3, 3], f
 
 
-def _write_sdf(s: _Sample, to: Path, layout: GsdfLayout, key: str, dbs: dict,
+def _id_list_of(out_dir) -> dict | None:
+    """The ``id_list`` a build's manifest records (``--ids``), None for shard files or a
+    build of a whole split."""
+    from .store.records import Manifest
+
+    if not (isinstance(out_dir, (str, os.PathLike)) and Path(out_dir).is_dir()):
+        return None
+    return Manifest.load(Path(out_dir)).id_list
+
+
+def _writable(to: Target, rel: str) -> Path:
+    """The path of file ``rel`` in the export, every folder above it checked to be a real
+    directory inside the target (created if missing)."""
+    return to.path(rel)
+
+
+def _write_sdf(s: _Sample, to: Target, layout: GsdfLayout, key: str, dbs: dict,
                npz: bool) -> None:
     for name, mesh in (("sdf_hand", "hand"), ("sdf_obj", "obj")):
         if npz:
@@ -738,7 +898,7 @@ def _write_sdf(s: _Sample, to: Path, layout: GsdfLayout, key: str, dbs: dict,
             dbs[name].put(key, value, pos, neg)
 
 
-def _write_image(reader: ShardReader, k: int, row: int, where: str, to: Path,
+def _write_image(reader: ShardReader, k: int, row: int, where: str, to: Target,
                  layout: GsdfLayout, key: str, bbox, dbs: dict) -> None:
     jpg = reader.payload(k, "images", row)
     if not jpg:
@@ -752,7 +912,7 @@ def _write_image(reader: ShardReader, k: int, row: int, where: str, to: Path,
         dbs["rgb"].put(key, gsdf_patch(im, bbox))
 
 
-def _write_original_image(path: Path, where: str, to: Path, layout: GsdfLayout, key: str,
+def _write_original_image(path: Path, where: str, to: Target, layout: GsdfLayout, key: str,
                           bbox, dbs: dict) -> None:
     """Copy an original DexYCB colour file (bounded read, checked to decode at 640 x 480)
     and put gSDF's patch of it into the image LMDB."""

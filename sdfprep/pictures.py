@@ -28,20 +28,19 @@ frame; metres, drawn in millimetres. Signed distances are negative inside.
 from __future__ import annotations
 
 import io
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ._files import atomic_write
+from ._files import Target, atomic_write, plain_name
 from ._optional import require
 from .errors import ConfigError, DatasetError, SdfprepError
 from .filters import Rejection
 from .store.layout import BuildLayout
 from .store.reader import ShardReader, resolve_source
-from .store.records import Manifest, ScaleSummary
+from .store.records import Manifest, ScaleSummary, read_build_json
 from .tolerances import WRIST_DISCREPANCY_MAX_M
 
 log = logging.getLogger(__name__)
@@ -161,16 +160,16 @@ def _text_panel(ax, lines: list[str], title: str) -> int:
 
 
 def _decode_image(data: bytes):
-    """(H, W, 3) uint8 of encoded image bytes, or (None, why not)."""
+    """(H, W, 3) uint8 of encoded image bytes, or (None, why not): decoded under
+    :func:`sdfprep._images.decode_image`'s pixel bound."""
     if not data:
         return None, "no image embedded (--no-images?)"
-    from PIL import Image, UnidentifiedImageError
+    from ._images import decode_image
 
     try:
-        with Image.open(io.BytesIO(data)) as im:
-            return np.asarray(im.convert("RGB")), ""
-    except (UnidentifiedImageError, OSError, ValueError) as exc:
-        return None, f"image not decodable ({type(exc).__name__})"
+        return np.asarray(decode_image(data, "embedded image", what="image")), ""
+    except DatasetError as exc:
+        return None, str(exc).removeprefix("embedded image: ")
 
 
 def project_points(points_cam, intrinsics) -> np.ndarray:
@@ -309,6 +308,7 @@ def _load_stored(build_dir, sample_id: str) -> _Stored:
     reader = ShardReader(index.shard_paths)
     try:
         meta = reader.meta(k)
+        reader.check_row(k, row)
         fields = {name: meta[name][row] for name in meta
                   if name not in ("block_rows", "images_offsets", "meta_json_offsets",
                                   "attrs")}
@@ -665,14 +665,15 @@ def reader_from_build(build_dir):
         exist here (named).
     """
     path = BuildLayout(build_dir).build_json
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-        dataset, split = str(d["dataset"]), str(d["split"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DatasetError(f"{path}: cannot read the build's dataset and split ({exc})"
-                           ) from exc
-    desc = d.get("reader") if isinstance(d.get("reader"), dict) else {}
-    options = d.get("reader_options") if isinstance(d.get("reader_options"), dict) else {}
+    d = read_build_json(path)  # typed: paths are strings, options of their kinds
+    dataset, split = d["dataset"], d["split"]
+    desc = d.get("reader") or {}
+    # names the reader joins into its input paths (the ObMan split folder, DexYCB's setup)
+    plain_name(split, f"{path}: field 'split'")
+    for key in ("split", "setup", "subset"):
+        if key in desc:
+            plain_name(desc[key], f"{path}: field 'reader.{key}'")
+    options = d.get("reader_options") or {}
     needed = {"obman": ("obman_root", "shapenet_root", "mano_root"),
               "dexycb": ("dexycb_root", "mano_root")}.get(dataset)
     if needed is None:
@@ -844,11 +845,14 @@ def write_cards(build_dir, out_dir, *, limit: int | None = None,
     want = "rejected" if rejected else "kept"
     ids = [sid for sid, st in zip(m.samples["id"], m.samples["status"], strict=True)
            if st == want][:limit]
-    out = Path(out_dir)
+    where = BuildLayout(build_dir).manifest
+    for sid in ids:  # ids name the cards: every one checked before anything is drawn
+        plain_name(sid, f"{where}: field 'id'")
+    out = Target(out_dir)
     if not rejected:
-        return [sample_card(build_dir, sid, out / f"{sid}.png") for sid in ids]
+        return [sample_card(build_dir, sid, out.path(f"{sid}.png")) for sid in ids]
     reader = reader_from_build(build_dir) if ids else None
-    return [rejected_card(build_dir, sid, out / f"{sid}_rejected.png", reader=reader)
+    return [rejected_card(build_dir, sid, out.path(f"{sid}_rejected.png"), reader=reader)
             for sid in ids]
 
 

@@ -77,7 +77,7 @@ def _compute_stats(out: Path, m: Manifest, max_samples: int) -> dict:
         examples.setdefault(key, r)
     shard_bytes = sum(s.bytes for s in m.shards)
     n_kept = int(kept.sum())
-    secs = np.array([s for s in cols["seconds"] if s is not None], float)
+    secs = np.array([s for s in cols.get("seconds") or () if s is not None], float)
 
     block_totals = np.zeros(4, np.int64)
     hist = {"sdf_hand": np.zeros(len(SDF_BINS) - 1, np.int64),
@@ -234,7 +234,8 @@ def _scale_histogram(cols: dict, kept: np.ndarray) -> dict:
 def _seconds_histogram(cols: dict) -> dict:
     """Build time per sample (manifest ``seconds``), one histogram per status on shared
     bins from 0 s: ``bin_edges`` and ``counts`` {status: [...]}."""
-    secs = [(s, st) for s, st in zip(cols["seconds"], cols["status"], strict=True)
+    secs = [(s, st) for s, st in zip(cols.get("seconds") or [None] * len(cols["status"]),
+                                     cols["status"], strict=True)
             if s is not None]
     if not secs:
         return {"bin_edges": [], "counts": {}}

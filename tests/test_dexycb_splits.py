@@ -6,11 +6,13 @@ The expected enumeration is written here from the official split rules (NVlabs/d
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import pytest
 import yaml
 
+from sdfprep import _yaml
 from sdfprep.datasets.dexycb import DexYCBConfig, DexYCBReader
 from sdfprep.datasets.dexycb import splits as ds
 from sdfprep.errors import ConfigError, DatasetError
@@ -240,19 +242,19 @@ def test_yaml_bounds_are_exact(tmp_path, monkeypatch):
     refused("k: " + "x" * (c + 1) + "\n")
     # nodes, aliases followed: mapping 1, x 1, [1, 2] 3, y 1, *a 3 (the anchored list) = 9
     doc = "x: &a [1, 2]\ny: *a\n"
-    monkeypatch.setattr(ds, "YAML_MAX_NODES", 9)
+    monkeypatch.setattr(ds, "_LIMITS", dataclasses.replace(ds._LIMITS, max_nodes=9))
     assert load(doc) == {"x": [1, 2], "y": [1, 2]}
-    monkeypatch.setattr(ds, "YAML_MAX_NODES", 8)
+    monkeypatch.setattr(ds, "_LIMITS", dataclasses.replace(ds._LIMITS, max_nodes=8))
     refused(doc)
     # an alias of a collection still open (recursive) counts 1: [ 1, 1, *a 1 ] = 3
-    monkeypatch.setattr(ds, "YAML_MAX_NODES", 3)
+    monkeypatch.setattr(ds, "_LIMITS", dataclasses.replace(ds._LIMITS, max_nodes=3))
     rec = load("&a [1, *a]\n")
     assert rec[0] == 1 and rec[1] is rec
-    monkeypatch.setattr(ds, "YAML_MAX_NODES", 2)
+    monkeypatch.setattr(ds, "_LIMITS", dataclasses.replace(ds._LIMITS, max_nodes=2))
     refused("&a [1, *a]\n")
-    monkeypatch.setattr(ds, "YAML_MAX_NODES", 100_000)
+    monkeypatch.setattr(ds, "_LIMITS", dataclasses.replace(ds._LIMITS, max_nodes=100_000))
     # bytes: read at most one byte past the bound, so a huge file is never read whole
-    monkeypatch.setattr(ds, "YAML_MAX_BYTES", 20)
+    monkeypatch.setattr(ds, "_LIMITS", dataclasses.replace(ds._LIMITS, max_bytes=20))
     assert load("k: " + "x" * 16 + "\n") == {"k": "x" * 16}  # 20 bytes
     refused("k: " + "x" * 17 + "\n")
     sizes = []
@@ -272,6 +274,6 @@ def test_yaml_bounds_are_exact(tmp_path, monkeypatch):
             sizes.append(size)
             return self.fh.read(size)
 
-    monkeypatch.setattr(ds, "open", lambda *a, **k: Recording(real_open(*a, **k)), raising=False)
+    monkeypatch.setattr(_yaml, "open", lambda *a, **k: Recording(real_open(*a, **k)), raising=False)
     refused("k: " + "x" * 100 + "\n")
     assert sizes == [21]

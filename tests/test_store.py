@@ -110,9 +110,9 @@ def test_records_without_version_fields_read_as_version_1(small_build):
 
 
 def test_record_schema_errors_name_the_file():
-    with pytest.raises(DatasetError, match="r.json: sample entry 'x' has status 'maybe'"):
+    with pytest.raises(DatasetError, match="r.json: sample 'x': field 'status' is 'maybe'"):
         SampleEntry.from_dict({"id": "x", "status": "maybe"}, "r.json")
-    with pytest.raises(DatasetError, match="r.json: sample 'x' \\(kept\\) has row -1"):
+    with pytest.raises(DatasetError, match="r.json: sample 'x': field 'row' is -1, it must be"):
         SampleEntry.from_dict({"id": "x", "status": "kept", "row": -1}, "r.json")
     with pytest.raises(DatasetError, match="do not match its ids"):
         ShardRecord.from_dict({"shard_index": 0, "file": "shards/shard-00000.h5", "ids": ["a"],

@@ -41,7 +41,6 @@ For the CLI (``--ids FILE``)::
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import os
 import re
@@ -50,6 +49,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._files import read_bounded
+from .._records import parse_json
 from ..errors import ConfigError
 from .dexycb.splits import SUBJECTS, SplitIndex
 
@@ -141,30 +141,12 @@ def _read_bounded(path: Path) -> str:
         raise ConfigError(f"{path}: id list is not UTF-8 text (byte {exc.start})") from None
 
 
-def _no_duplicate_keys(pairs):
-    out = {}
-    for k, v in pairs:
-        if k in out:
-            raise ConfigError(f"JSON object has the key {_show(k)} twice")
-        out[k] = v
-    return out
-
-
-def _reject_constant(name):
-    raise ConfigError(f"JSON holds {name}, which is not JSON")
-
-
 def _parse_json(path: Path, text: str):
-    try:
-        return json.loads(text, object_pairs_hook=_no_duplicate_keys,
-                          parse_constant=_reject_constant)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: "
-                          f"{exc.msg})") from None
-    except (ValueError, RecursionError) as exc:  # huge integers, absurd nesting
-        raise ConfigError(f"{path}: unreadable JSON ({type(exc).__name__})") from None
+    """The id list's JSON through sdfprep's one bounded reader
+    (:func:`sdfprep._records.parse_json`: nesting depth checked before parsing, no key twice,
+    no NaN / Infinity); ConfigError naming the file."""
+    return parse_json(text.encode("utf-8"), str(path), what="id list", constants=False,
+                      error=ConfigError)
 
 
 def _classify(path: Path, entries: Sequence, pos: Callable[[int], str],

@@ -14,14 +14,18 @@ face index out of range, NaN/inf vertices, all triangles degenerate) raises
 
 from __future__ import annotations
 
+import array
 import io
+import itertools
 import logging
 import os
 import pickle
 import re
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 
+from .._files import plain_name
 from .._pickle import RestrictedUnpickler
 from ..errors import DatasetError, MeshError
 from ..geometry.mesh import as_mesh_arrays
@@ -41,9 +45,6 @@ OBMAN_SYNSETS = {
     "remote": "04074963",
 }
 
-_SAFE_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
-
-
 def model_dir(shapenet_root: str, class_id: str, model_id: str) -> str:
     """``<shapenet_root>/<class_id>/<model_id>/models`` after checking both ids are plain names.
 
@@ -53,8 +54,7 @@ def model_dir(shapenet_root: str, class_id: str, model_id: str) -> str:
         An id that is empty, ``.``/``..`` or contains a path separator.
     """
     for what, value in (("class_id", class_id), ("model id", model_id)):
-        if not isinstance(value, str) or not _SAFE_NAME.match(value) or value in (".", ".."):
-            raise DatasetError(f"ShapeNet {what} {value!r} is not a plain directory name")
+        plain_name(value, f"ShapeNet {what}", DatasetError)
     return os.path.join(shapenet_root, class_id, model_id, "models")
 
 
@@ -94,7 +94,21 @@ def restricted_load(path: str):
 
 
 # ------------------------------------------------------------------ OBJ
-def parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
+#: Largest OBJ file parsed, bytes (``parse_obj(max_bytes=)``). ShapeNetCore.v2's largest
+#: ``model_normalized.obj`` files are ~100-200 MB and YCB's meshes a few MB; the parser holds
+#: a few times the file at most (the module's tests measure it), so this bounds it to a few
+#: GB, and an OBJ declares no size that could be checked instead.
+OBJ_MAX_BYTES = 512 << 20
+#: Bytes read at a time: the parser holds one block's lines as Python strings, the mesh read
+#: so far as flat arrays.
+_OBJ_BLOCK_BYTES = 1 << 16
+#: Characters from which a line is tokenised one token at a time (``str.split`` would hold
+#: ~60 bytes of Python objects per 2-byte token of a one-line polygon).
+_OBJ_LONG_LINE = 4096
+_OBJ_TOKEN = re.compile(r"\S+")
+
+
+def parse_obj(path: str, max_bytes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Parse a Wavefront OBJ into one triangle mesh (all ``o``/``g`` groups concatenated).
 
     * ``v x y z [w | r g b]``: the first three numbers are kept, in file order (vertex ``i``
@@ -107,6 +121,17 @@ def parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
     * Faces are int64 (never narrowed: ObMan's reader casts to int16, which wraps above
       32,767 vertices).
 
+    The file is read in blocks of lines and the mesh accumulated in flat arrays, so memory
+    is a small multiple of the file (the result's 24 bytes per vertex and per triangle, and
+    one block): at most ~4x for a file of minimal triangles, ~13x for one polygon of
+    minimal tokens (whose fan is 24 bytes of result per 2-byte token).
+
+    Parameters
+    ----------
+    path : str
+    max_bytes : int, optional
+        Largest file parsed (default :data:`OBJ_MAX_BYTES`, read when called).
+
     Returns
     -------
     vertices : (V, 3) float64, the file's unit and frame
@@ -115,69 +140,106 @@ def parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
     Raises
     ------
     DatasetError
-        Missing/unreadable file or a line that does not parse (message names the line).
+        Missing/unreadable file, larger than ``max_bytes``, or a line that does not parse
+        (message names the line).
     MeshError
         No triangles, an index of 0 or out of range, NaN/inf vertices, degenerate mesh.
 
-    A file that does not fit in memory is a DatasetError too (the parser holds ~100 bytes of
-    Python objects per number; an OBJ declares no size that could be checked first).
+    Running out of memory anyway is a DatasetError naming the file.
     """
     try:
-        return _parse_obj(path)
+        return _parse_obj(path, OBJ_MAX_BYTES if max_bytes is None else max_bytes)
     except MemoryError:
         raise DatasetError(f"OBJ {path} is too large to parse in memory") from None
 
 
-def _parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
-    raw = read_bytes(path)
-    text = raw.decode("utf-8", errors="replace")
-    verts: list[list[float]] = []
-    faces: list[tuple[int, int, int]] = []
+def _obj_line_blocks(path: str, max_bytes: int) -> Iterator[list[str]]:
+    """The file's lines (``str.splitlines`` of its UTF-8 text, errors replaced), a block of
+    about :data:`_OBJ_BLOCK_BYTES` at a time; DatasetError naming the file when it is
+    missing, unreadable or larger than ``max_bytes``."""
+    def too_large(size):
+        return DatasetError(f"OBJ {path} is {size} bytes, larger than the {max_bytes} an OBJ "
+                            "may have (parse_obj max_bytes)")
+
+    try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size > max_bytes:
+                raise too_large(size)
+            pending: list[bytes] = []  # read, not yet cut (a line longer than a block)
+            total = 0
+            while True:
+                data = fh.read(_OBJ_BLOCK_BYTES)
+                total += len(data)
+                if total > max_bytes:  # a file that grew, or one without a size (a FIFO)
+                    raise too_large(f"more than {total}")
+                if not data:
+                    if pending:
+                        yield b"".join(pending).decode("utf-8", errors="replace").splitlines()
+                    return
+                # cut after the last \n, or after a \r known not to start a \r\n: every
+                # line break splitlines knows is then whole on one side of the cut (neither
+                # byte occurs inside a UTF-8 sequence)
+                cut = max(data.rfind(b"\n"), data.rfind(b"\r", 0, len(data) - 1))
+                if cut < 0:
+                    pending.append(data)
+                    continue
+                if data[cut] == 0x0D and data[cut + 1] == 0x0A:
+                    cut += 1
+                pending.append(data[:cut + 1])
+                block = b"".join(pending)
+                pending = [data[cut + 1:]] if cut + 1 < len(data) else []
+                del data
+                lines = block.decode("utf-8", errors="replace").splitlines()
+                del block
+                yield lines
+    except FileNotFoundError:
+        raise DatasetError(f"file not found: {path}") from None
+    except OSError as exc:
+        raise DatasetError(f"cannot read file {path} ({exc})") from exc
+
+
+def _parse_obj(path: str, max_bytes: int) -> tuple[np.ndarray, np.ndarray]:
+    verts = array.array("d")  # x, y, z of each vertex in turn
+    faces = array.array("q")  # 3 indices of each triangle in turn
+    nv = 0
     n_short = 0
     n_groups = 0
     bad_index = None
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if not line or line[0] not in "vfog":
-            continue
-        parts = line.split()
-        if not parts:
-            continue
-        key = parts[0]
-        try:
-            if key == "v":
-                if len(parts) < 4:
-                    raise ValueError("a vertex needs 3 coordinates")
-                verts.append([float(parts[1]), float(parts[2]), float(parts[3])])
-            elif key == "f":
-                nv = len(verts)
-                idx = []
-                for tok in parts[1:]:
-                    i = int(tok.split("/", 1)[0])
-                    if i > 0:
-                        i -= 1
-                    elif i < 0:
-                        i += nv
-                    else:
-                        i = -1
-                    if (i < 0 or i >= nv) and bad_index is None:
-                        bad_index = (lineno, tok, nv)
-                    idx.append(i)
-                n = len(idx)
-                if n < 3:
-                    n_short += 1
-                elif n == 3:
-                    faces.append((idx[0], idx[1], idx[2]))
-                elif n == 4:
-                    faces.append((idx[0], idx[1], idx[2]))
-                    faces.append((idx[2], idx[3], idx[0]))
-                else:
-                    faces.extend((idx[0], idx[k], idx[k + 1]) for k in range(1, n - 1))
-            elif key in ("o", "g"):
-                n_groups += 1
-        except ValueError as exc:
-            raise DatasetError(
-                f"corrupt OBJ {path}, line {lineno} {line[:60]!r} ({exc})"
-            ) from None
+    lineno = 0
+    for lines in _obj_line_blocks(path, max_bytes):
+        for line in lines:
+            lineno += 1
+            if not line or line[0] not in "vfog":
+                continue
+            long_line = len(line) > _OBJ_LONG_LINE
+            if long_line:  # its first four tokens, the rest left in the line for "f"
+                tokens = _OBJ_TOKEN.finditer(line)
+                parts = [m.group() for m in itertools.islice(tokens, 4)]
+            else:
+                parts = line.split()
+            if not parts:
+                continue
+            key = parts[0]
+            try:
+                if key == "v":
+                    if len(parts) < 4:
+                        raise ValueError("a vertex needs 3 coordinates")
+                    verts.extend((float(parts[1]), float(parts[2]), float(parts[3])))
+                    nv += 1
+                elif key == "f":
+                    rest = (itertools.chain(parts[1:], (m.group() for m in tokens))
+                            if long_line else parts[1:])
+                    n, bad = _add_polygon(faces, rest, nv)
+                    if bad is not None and bad_index is None:
+                        bad_index = (lineno, bad, nv)
+                    n_short += n < 3
+                elif key in ("o", "g"):
+                    n_groups += 1
+            except ValueError as exc:
+                raise DatasetError(
+                    f"corrupt OBJ {path}, line {lineno} {line[:60]!r} ({exc})"
+                ) from None
     if bad_index is not None:
         lineno, tok, nv = bad_index
         raise MeshError(
@@ -186,11 +248,54 @@ def _parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
         )
     if n_short:
         logger.debug("%s: skipped %d faces with fewer than 3 vertices", path, n_short)
-    v = np.array(verts, dtype=np.float64).reshape(-1, 3)
-    f = np.array(faces, dtype=np.int64).reshape(-1, 3)
+    v = np.frombuffer(verts, dtype=np.float64).reshape(-1, 3)
+    f = np.frombuffer(faces, dtype=np.int64).reshape(-1, 3)
     logger.debug("parsed %s: %d vertices, %d triangles, %d o/g lines",
                  path, len(v), len(f), n_groups)
     return as_mesh_arrays(v, f, str(path))
+
+
+def _add_polygon(faces: array.array, tokens: Iterable[str], nv: int) -> tuple[int, str | None]:
+    """Append the triangles of one face line's ``tokens`` to ``faces`` as they are read (a
+    one-line polygon is never held as a list): a triangle as it is, a quad as (0, 1, 2),
+    (2, 3, 0), a larger polygon as a fan about its first vertex; OBJ indices from 1,
+    negative ones counted back from the last vertex read, 0 out of range.
+
+    Returns
+    -------
+    n : int
+        Vertices of the polygon.
+    bad : str or None
+        Its first token whose index is out of range.
+    """
+    bad = None
+    head: list[int] = []
+    n = i0 = prev = 0
+    for tok in tokens:
+        i = int(tok.split("/", 1)[0])
+        if i > 0:
+            i -= 1
+        elif i < 0:
+            i += nv
+        else:
+            i = -1
+        if (i < 0 or i >= nv) and bad is None:
+            bad = tok
+        n += 1
+        if n < 5:
+            head.append(i)
+            continue
+        if n == 5:  # now known to be a fan (a quad is split differently)
+            i0 = head[0]
+            faces.extend((i0, head[1], head[2], i0, head[2], head[3]))
+            prev = head[3]
+        faces.extend((i0, prev, i))
+        prev = i
+    if n == 3:
+        faces.extend(head)
+    elif n == 4:
+        faces.extend((head[0], head[1], head[2], head[2], head[3], head[0]))
+    return n, bad
 
 
 def read_model_cache(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -251,5 +356,5 @@ def load_shapenet_model(shapenet_root: str, class_id: str, model_id: str,
     return v, f, obj
 
 
-__all__ = ["OBMAN_SYNSETS", "model_dir", "restricted_load", "parse_obj", "read_model_cache",
-           "load_shapenet_model"]
+__all__ = ["OBMAN_SYNSETS", "OBJ_MAX_BYTES", "model_dir", "restricted_load", "parse_obj",
+           "read_model_cache", "load_shapenet_model"]

@@ -28,7 +28,6 @@ hit hides nothing behind it (the reference's discarded fragment would reveal the
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import threading
@@ -39,7 +38,8 @@ import numpy as np
 
 from .._files import atomic_write_json
 from .._optional import require
-from ..errors import ConfigError
+from .._records import field, read_json
+from ..errors import ConfigError, DatasetError, SdfprepError
 from ..tolerances import (
     DOUBLE_SIDED_CAMERA_DISTANCE,
     DOUBLE_SIDED_EDGE_EPS,
@@ -221,6 +221,26 @@ def double_sided_test(vertices, faces, config: DoubleSidedConfig | None = None,
     DoubleSidedResult
     """
     return double_sided_triangles(vertices, faces, config, name)[0]
+
+
+#: Largest double-sided cache file read back (bytes): sdfprep writes about 300.
+CACHE_FILE_MAX_BYTES = 64 << 10
+
+
+def _cached_counts(path, n_faces: int) -> tuple[int, int, int, int]:
+    """``(observations, wrong_observations, bad_triangles, triangles)`` of a cache file,
+    read bounded and typed: integers >= 0, the wrong observations at most the observations,
+    the bad triangles at most the triangles, which must be the mesh's ``n_faces`` (the file
+    is named after the mesh's hash). DatasetError naming the file and field otherwise."""
+    where = str(path)
+    counts = read_json(path, "double-sided cache file", limit=CACHE_FILE_MAX_BYTES)
+    if not isinstance(counts, dict):
+        raise DatasetError(f"{where}: a JSON {type(counts).__name__}, not an object")
+    obs = field(counts, "observations", int, where=where, min=0)
+    wrong = field(counts, "wrong_observations", int, where=where, min=0, max=obs)
+    n_tri = field(counts, "triangles", int, where=where, min=n_faces, max=n_faces)
+    bad = field(counts, "bad_triangles", int, where=where, min=0, max=n_tri)
+    return obs, wrong, bad, n_tri
 
 
 def _verdict(obs, wrong, bad, n_tri, config, digest) -> DoubleSidedResult:
@@ -448,11 +468,8 @@ class DoubleSidedCache:
             path = self.directory / f"{key}.json"
             if path.exists():
                 try:
-                    counts = json.loads(path.read_text())
-                    hit = _verdict(counts["observations"], counts["wrong_observations"],
-                                   counts["bad_triangles"], counts["triangles"],
-                                   self.config, digest)
-                except (ValueError, KeyError, OSError) as exc:
+                    hit = _verdict(*_cached_counts(path, len(f)), self.config, digest)
+                except SdfprepError as exc:
                     log.warning("ignoring unreadable double-sided cache file %s: %s", path, exc)
         if hit is not None:
             self.hits += 1

@@ -68,11 +68,24 @@ def as_mesh_arrays(vertices, faces, name: str = "mesh") -> tuple[np.ndarray, np.
         raise MeshError(
             f"{name}: face indices span [{lo}, {hi}] but there are {len(v)} vertices"
         )
-    areas = triangle_areas(v, f)
     diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
-    if diag == 0.0 or not (areas > DEGENERATE_AREA_REL * diag * diag).any():
+    if diag == 0.0 or not _any_area_above(v, f, DEGENERATE_AREA_REL * diag * diag):
         raise MeshError(f"{name}: degenerate mesh (all {len(f)} triangles have zero area)")
     return v, f
+
+
+#: Triangles whose areas the degenerate-mesh test computes at once: its temporaries (~150
+#: bytes a triangle) stay ~0.3 MB whatever the mesh, rather than several times the faces.
+_AREA_BLOCK = 2048
+
+
+def _any_area_above(v: np.ndarray, f: np.ndarray, threshold: float) -> bool:
+    """Whether any triangle's area exceeds ``threshold``, a block of :data:`_AREA_BLOCK`
+    triangles at a time (stopping at the first block that has one)."""
+    for start in range(0, len(f), _AREA_BLOCK):
+        if (triangle_areas(v, f[start:start + _AREA_BLOCK]) > threshold).any():
+            return True
+    return False
 
 
 def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -19,7 +19,6 @@ directory (the driver holds ``.sdfprep-lock``; workers and Dask tasks do not).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -38,6 +37,7 @@ from ..store.records import (
     ManifestShard,
     ScaleSummary,
     ShardRecord,
+    read_build_json,
 )
 from ..tolerances import (
     PAPER_SCALE_FACTOR_MIN_SAMPLES,
@@ -338,16 +338,13 @@ def _claim_output(out: Path):
 def _read_build_json(path: Path, overwrite: bool) -> dict:
     """The previous build's identity; ``{}`` (replaced) if unreadable and ``overwrite``."""
     try:
-        old = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(old, dict):
-            raise ValueError(f"a JSON {type(old).__name__}, not an object")
-    except (OSError, ValueError) as e:  # JSONDecodeError and UnicodeDecodeError included
+        return read_build_json(path, error=ConfigError)
+    except ConfigError as e:
         if overwrite:
             log.warning("%s is unreadable (%s); overwriting the build", path, e)
             return {}
-        raise ConfigError(f"{path} is corrupt ({e}); rerun with --overwrite to replace this "
-                          "build, or use another output directory") from None
-    return old
+        raise ConfigError(f"{e}; the build's identity is corrupt: rerun with --overwrite to "
+                          "replace this build, or use another output directory") from None
 
 
 def _clear_build(out: Path) -> None:

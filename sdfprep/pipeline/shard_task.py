@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from .. import __version__
-from .._files import atomic_write_json
+from .._files import Target, atomic_write_json
 from ..errors import DatasetError, SdfprepError
 from ..geometry.double_sided import DoubleSidedCache
 from ..store.layout import BuildLayout
@@ -141,6 +141,10 @@ def build_shard(reader, config: BuildConfig, index: int, ids: list[str], out_dir
         log.info("shard %d is already built; returning its record", index)
         done.file_id = [st.st_dev, st.st_ino]
         return done
+    # the folders this task writes into, checked again where it runs (another host, later)
+    target = Target(layout.root, create=False)
+    target.dir(layout.shards_dir.relative_to(layout.root), create=False)
+    target.dir(layout.double_sided_cache.relative_to(layout.root), create=False)
     cache_dir = str(layout.double_sided_cache)
     cache = _worker_caches.get(cache_dir)
     if cache is None:

@@ -102,6 +102,10 @@ class BuildLayout:
         return _SHARD_TEMP.fullmatch(name) is not None
 
     def create(self) -> None:
-        """Make ``shards/`` and the double-sided cache directory."""
-        self.shards_dir.mkdir(parents=True, exist_ok=True)
-        self.double_sided_cache.mkdir(parents=True, exist_ok=True)
+        """Make ``shards/`` and the double-sided cache directory, each folder checked to be
+        a real directory inside the root (a planted link is a ConfigError naming it)."""
+        from .._files import Target
+
+        target = Target(self.root)
+        target.dir(self.shards_dir.relative_to(self.root))
+        target.dir(self.double_sided_cache.relative_to(self.root))

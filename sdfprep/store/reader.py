@@ -17,7 +17,6 @@ Used by :class:`sdfprep.train.HandObjectSDFDataset`, :mod:`sdfprep.export` and
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from dataclasses import dataclass
@@ -25,12 +24,22 @@ from pathlib import Path
 
 import numpy as np
 
+from .._records import parse_json
 from ..errors import ConfigError, DatasetError
 from .layout import BuildLayout
 from .records import Manifest, ScaleSummary
-from .shard import decode_points, open_shard, read_rows, validate_block_rows
+from .shard import (
+    IMAGE_MAX_BYTES,
+    decode_points,
+    open_shard,
+    read_rows,
+    validate_block_rows,
+)
 
 log = logging.getLogger(__name__)
+
+#: Largest ``meta_json`` of one sample read back (bytes): sdfprep writes a few hundred.
+META_JSON_MAX_BYTES = 1 << 20
 
 @dataclass(frozen=True)
 class SampleIndex:
@@ -240,38 +249,78 @@ class ShardReader:
                                 float(f.attrs["point_quantum"]))
         return ds
 
+    def check_row(self, k: int, row: int) -> int:
+        """``row`` if shard ``k`` holds a sample at that row (``0 <= row < n_samples``, the
+        length of its checked ``block_rows``), before any of its per-sample arrays is indexed
+        with it: a manifest edited to point past a shard is a DatasetError naming the shard
+        and the row, not an IndexError."""
+        n = len(self.meta(k)["block_rows"])
+        if not 0 <= row < n:
+            raise DatasetError(f"{self.paths[k]}: sample row {row} does not exist (the shard "
+                               f"holds {n}); the manifest does not match the shard")
+        return row
+
     def sample_blocks(self, k: int, row: int, labels: bool = False, triangles: bool = False):
         """The four blocks of sample ``row`` of shard ``k``, concatenated (filler rows
         between blocks skipped): points (N, 5) float32 metres [, labels (N, 3) uint8]
         [, hand triangles (N,) int16], and ``bounds`` (5,) int64, the row where each block
         starts in the result and where it ends."""
-        table = self.meta(k)["block_rows"]
-        if not 0 <= row < len(table):
-            raise DatasetError(f"{self.paths[k]}: sample row {row} does not exist (the shard "
-                               f"holds {len(table)}); the manifest does not match the shard")
-        ranges = table[row]
+        ranges = self.meta(k)["block_rows"][self.check_row(k, row)]
         parts = [self.rows(k, int(s), int(e), labels, triangles) for s, e in ranges]
         out = [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
         bounds = np.concatenate([[0], np.cumsum(ranges[:, 1] - ranges[:, 0])]).astype(np.int64)
         return (*out, bounds)
 
     def payload(self, k: int, name: str, row: int) -> bytes:
-        """The ``images`` or ``meta_json`` bytes of sample ``row`` of shard ``k``."""
+        """The ``images`` or ``meta_json`` bytes of sample ``row`` of shard ``k``.
+
+        Its offsets are checked before anything is read: the row exists, ``0 <= start <=
+        end <= len(<name>)`` and the payload is at most :data:`IMAGE_MAX_BYTES` (a forged
+        table could otherwise span the whole dataset, or bytes never written); DatasetError
+        naming the file and the row.
+        """
         off = self.meta(k)[f"{name}_offsets"]
         if off is None:
             return b""
+        where = f"{self.paths[k]}: {name} of sample row {row}"
+        if not 0 <= row < len(off) - 1:
+            raise DatasetError(f"{where}: no such row (the shard holds {len(off) - 1})")
         s, e = int(off[row]), int(off[row + 1])
-        if e <= s:
+        if e == s:
             return b""
         key = (k, name)
         ds = self._ds.get(key)
         if ds is None:
             ds = self._ds[key] = self.file(k)[name]
+        if not 0 <= s < e <= len(ds):
+            raise DatasetError(f"{where}: offsets [{s}, {e}) are not a range of the {len(ds)} "
+                               f"bytes stored; the shard is damaged or forged")
+        if e - s > IMAGE_MAX_BYTES:
+            raise DatasetError(f"{where} is {e - s} bytes, more than the {IMAGE_MAX_BYTES} "
+                               "a sample's payload may have")
         return read_rows(ds, s, e, self.paths[k]).tobytes()
 
     def meta_json(self, k: int, row: int) -> dict:
+        """The dataset-specific metadata of sample ``row`` of shard ``k`` (``meta_json``):
+        a JSON object of at most :data:`META_JSON_MAX_BYTES`, read through the bounded
+        parser (:func:`sdfprep._records.parse_json`: UTF-8, nesting, duplicate keys), {} when
+        empty. DatasetError naming the file and the row otherwise."""
+        where = f"{self.paths[k]}: meta_json of sample row {row}"
+        off = self.meta(k)["meta_json_offsets"]
+        if off is not None:
+            if not 0 <= row < len(off) - 1:
+                raise DatasetError(f"{where}: no such row (the shard holds {len(off) - 1})")
+            size = int(off[row + 1]) - int(off[row])
+            if size > META_JSON_MAX_BYTES:  # refused before it is read
+                raise DatasetError(f"{where} is {size} bytes, more than "
+                                   f"{META_JSON_MAX_BYTES}")
         b = self.payload(k, "meta_json", row)
-        return json.loads(b.decode("utf-8")) if b else {}
+        if not b:
+            return {}
+        d = parse_json(b, where, what="sample metadata")
+        if not isinstance(d, dict):
+            raise DatasetError(f"{where}: a JSON {type(d).__name__}, not an object")
+        return d
 
     def close(self):
         for f in self._files.values():

@@ -17,12 +17,13 @@ On disk (``docs/format.md``):
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from .._records import check_list, is_kind, read_json, show
+from .._records import field as typed
 from ..errors import DatasetError
 
 MANIFEST_FORMAT = "sdfprep-manifest"
@@ -34,6 +35,12 @@ RECORD_FORMAT = "sdfprep-shard-record"
 RECORD_VERSIONS = (1,)
 SCALE_FORMAT = "sdfprep-scale-factors"
 SCALE_VERSIONS = (1,)
+
+#: Largest files read back (bytes; parsing takes a few times as much memory). A manifest holds
+#: ~1 kB per input sample (a million samples: ~1 GB); a shard record a few hundred samples.
+MANIFEST_MAX_BYTES = 1 << 30
+RECORD_MAX_BYTES = 64 << 20
+SCALE_MAX_BYTES = 1 << 20
 
 #: Per-sample status values.
 STATUSES = ("kept", "rejected", "failed")
@@ -83,18 +90,27 @@ def _check_version(d: dict, fmt: str, versions: tuple, where: str, what: str,
     return v
 
 
-def _read_json(path: Path, what: str):
-    """JSON from ``path`` or a DatasetError naming the file (missing, unreadable, not JSON)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no {what}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read the {what} ({exc})") from exc
-    try:
-        return json.loads(text)
-    except ValueError as exc:
-        raise DatasetError(f"{path}: unreadable {what} ({exc})") from exc
+def _read_json(path: Path, what: str, limit: int):
+    """JSON from ``path`` through the bounded reader (:func:`sdfprep._records.read_json`: at
+    most ``limit`` bytes, UTF-8, nested at most 32 deep, no duplicate keys), or a
+    DatasetError naming the file (missing, unreadable, not JSON)."""
+    if not path.exists() and not path.is_symlink():
+        raise DatasetError(f"{path}: no {what}")
+    return read_json(path, what, limit=limit)
+
+
+#: Typed manifest columns: item type and, for a per-sample list, its length (None: a scalar).
+#: Every item may also be null (a sample that did not get that far).
+_COLUMN_KINDS = {"status": (str, None), "shard": (int, None), "row": (int, None),
+                 "inside_radius": (float, None), "mesh_radius": (float, None),
+                 "seconds": (float, None),
+                 "wrist_discrepancy": (float, None), "mano_fit_error": (float, None),
+                 "twins_object": (int, 5), "inside_fraction": (float, 2),
+                 "flag": (str, None), "object_model_id": (str, None)}
+
+#: List-valued fields of a sample entry: item type and length.
+_ENTRY_LISTS = {"contact": (float, 5), "double_sided_object": (float, 3),
+                "twins_object": (int, 5), "inside_fraction": (float, 2)}
 
 
 @dataclass
@@ -162,16 +178,31 @@ class SampleEntry:
 
     @classmethod
     def from_dict(cls, d, where: str) -> SampleEntry:
+        """A sample entry checked field by field (type, range, list lengths); unknown
+        fields are ignored. DatasetError naming ``where`` and the field."""
         if not isinstance(d, dict):
             raise DatasetError(f"{where}: a sample entry is a JSON {type(d).__name__}")
-        if not isinstance(d.get("id"), str) or d.get("status") not in STATUSES:
-            raise DatasetError(f"{where}: sample entry {d.get('id')!r} has status "
-                               f"{d.get('status')!r}")
-        row = d.get("row", -1)
-        if not isinstance(row, int) or (d["status"] == "kept" and row < 0):
-            raise DatasetError(f"{where}: sample {d['id']!r} ({d['status']}) has row {row!r}")
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
+        sid = typed(d, "id", str, where=f"{where}: a sample entry")
+        at = f"{where}: sample {show(sid)}"
+        status = typed(d, "status", str, where=at, choices=STATUSES)
+        row = typed(d, "row", int, where=at, default=-1,
+                    min=0 if status == "kept" else -1)
+        kw = {"id": sid, "status": status, "row": row,
+              "reason": typed(d, "reason", str, where=at, default=""),
+              "flag": typed(d, "flag", str, where=at, default="", none=True) or ""}
+        for name in ("seconds", "inside_radius", "mesh_radius", "wrist_discrepancy",
+                     "mano_fit_error"):
+            kw[name] = typed(d, name, float, where=at, default=None, none=True, finite=False)
+        for name, (kind, n) in _ENTRY_LISTS.items():
+            kw[name] = typed(d, name, list, where=at, default=None, none=True)
+            if kw[name] is not None:
+                check_list([kw[name]], kind, where=at, name=name, length=n)
+        kw["warnings"] = typed(d, "warnings", list, where=at, default=None, none=True)
+        if kw["warnings"] is not None:
+            check_list(kw["warnings"], str, where=at, name="warnings")
+        kw["object_model_id"] = typed(d, "object_model_id", str, where=at, default=None,
+                                      none=True)
+        return cls(**kw)
 
     @property
     def reason_key(self) -> str:
@@ -233,22 +264,23 @@ class ShardRecord:
             raise DatasetError(f"{where}: a shard record is a JSON object, not "
                                f"{type(d).__name__}")
         _check_version(d, RECORD_FORMAT, RECORD_VERSIONS, where, "a shard record", legacy=1)
-        idx, ids, samples = d.get("shard_index"), d.get("ids"), d.get("samples")
-        if not isinstance(idx, int) or not isinstance(ids, list) or not isinstance(samples,
-                                                                                   list):
-            raise DatasetError(f"{where}: a shard record needs shard_index, ids and samples")
+        idx = typed(d, "shard_index", int, where=where, min=0)
+        ids = check_list(typed(d, "ids", list, where=where), str, where=where, name="ids")
+        samples = typed(d, "samples", list, where=where)
         entries = [SampleEntry.from_dict(s, where) for s in samples]
         if [e.id for e in entries] != ids:
             raise DatasetError(f"{where}: the record's samples do not match its ids")
         return cls(shard_index=idx, file=check_relative(d.get("file"), where),
-                   sha256=d.get("sha256"), bytes=int(d.get("bytes") or 0),
-                   config_hash=str(d.get("config_hash", "")), ids=ids, samples=entries,
-                   sdfprep_version=str(d.get("sdfprep_version", "")))
+                   sha256=typed(d, "sha256", str, where=where, default=None, none=True),
+                   bytes=typed(d, "bytes", int, where=where, default=0, none=True, min=0) or 0,
+                   config_hash=typed(d, "config_hash", str, where=where, default=""),
+                   ids=ids, samples=entries,
+                   sdfprep_version=typed(d, "sdfprep_version", str, where=where, default=""))
 
     @classmethod
     def load(cls, path) -> ShardRecord:
         path = Path(path)
-        return cls.from_dict(_read_json(path, "shard record"), str(path))
+        return cls.from_dict(_read_json(path, "shard record", RECORD_MAX_BYTES), str(path))
 
     @classmethod
     def failed(cls, index: int, ids: list, config_hash: str, why: str) -> ShardRecord:
@@ -340,16 +372,24 @@ class ScaleSummary:
                                or not np.isfinite(sf) or sf <= 0):
             raise DatasetError(f"{where}: unreadable scale factor ({sf!r} is not a positive "
                                "number)")
-        known = {f.name for f in fields(cls)}
-        kw = {k: v for k, v in d.items() if k in known}
-        kw.setdefault("dataset", "")
-        kw.setdefault("split", "")
+        kw = {"scale_factor": None if sf is None else float(sf)}
+        for name in ("dataset", "split", "definition"):
+            kw[name] = typed(d, name, str, where=where, default=getattr(cls, name, ""))
+        kw["samples"] = typed(d, "samples", int, where=where, default=0, min=0)
+        for name in ("max_inside_radius_m", "mesh_vertex_scale_factor"):
+            kw[name] = typed(d, name, float, where=where, default=None, none=True, min=0)
+        for name in ("per_sample_scale_quantiles", "per_sample_inside_radius_m"):
+            values = typed(d, name, dict, where=where, default={})
+            for key in values:
+                typed(values, key, float, where=f"{where}: {name}", finite=False)
+            kw[name] = values
         return cls(**kw)
 
     @classmethod
     def load(cls, path) -> ScaleSummary:
         path = Path(path)
-        return cls.from_dict(_read_json(path, "scale factor file (scale_factors.json)"),
+        return cls.from_dict(_read_json(path, "scale factor file (scale_factors.json)",
+                                        SCALE_MAX_BYTES),
                              str(path))
 
 
@@ -436,9 +476,13 @@ class Manifest:
         ------
         DatasetError
             Not an object, an unknown format or version, no ``samples`` columns of equal
-            length, no ``shards`` list of ``{index, file}`` with a plain relative file name, a
-            status other than kept/rejected/failed, or a kept sample without an integer
-            shard and row >= 0. The message names ``where``.
+            length, a column item of the wrong type (:data:`_COLUMN_KINDS`; ``id`` and
+            ``reason`` strings, ``warnings`` lists of strings), no ``shards`` list of
+            ``{index, file, sha256, bytes, samples}`` of their types with a plain relative
+            file name, a status other than kept/rejected/failed, a kept sample without an
+            integer shard and row >= 0, ``counts`` not integers >= 0, ``filter_chain`` not
+            ``[step, samples]`` pairs, a ``scale_factor`` that is not a positive number or
+            null. The message names ``where`` and the field.
         """
         def bad(why):
             return DatasetError(f"{where}: not a valid sdfprep manifest ({why})")
@@ -453,35 +497,68 @@ class Manifest:
         lengths = {len(v) for v in cols.values() if isinstance(v, list)}
         if len(lengths) != 1:
             raise bad("the 'samples' columns differ in length")
-        shards = m.get("shards")
-        if not isinstance(shards, list) or any(
-                not isinstance(s, dict) or not isinstance(s.get("index"), int)
-                or not isinstance(s.get("file"), str) for s in shards):
-            raise bad("'shards' must be a list of {index, file}")
-        for s in shards:
+        at = f"{where}: samples"
+        for name in MANIFEST_EXTRA_COLUMNS:
+            if name in cols and not isinstance(cols[name], list):
+                raise bad(f"column {name!r} is {show(cols[name])}, not a list")
+        check_list(cols["id"], str, where=at, name="id")
+        check_list(cols["reason"], str, where=at, name="reason")
+        for name, (kind, n) in _COLUMN_KINDS.items():
+            if name in cols:
+                check_list(cols[name], kind, where=at, name=name, none=True, length=n)
+        for i, w in enumerate(cols.get("warnings") or ()):
+            if w is not None and not (isinstance(w, list) and all(isinstance(x, str)
+                                                                  for x in w)):
+                raise bad(f"warnings[{i}] is {show(w)}, not a list of strings")
+        shards = typed(m, "shards", list, where=where)
+        listed = []
+        for i, s in enumerate(shards):
+            if not isinstance(s, dict):
+                raise bad(f"shards[{i}] is {show(s)}, not an object")
+            sw = f"{where}: shards[{i}]"
             try:
-                check_relative(s["file"], where)
+                file = check_relative(s.get("file"), where)
             except DatasetError:
-                raise bad(f"shard file {s['file']!r} is not inside the build") from None
+                raise bad(f"shard file {show(s.get('file'))} is not inside the build") from None
+            listed.append(ManifestShard(
+                typed(s, "index", int, where=sw, min=0), file,
+                typed(s, "sha256", str, where=sw, default=""),
+                typed(s, "bytes", int, where=sw, default=0, min=0),
+                typed(s, "samples", int, where=sw, default=0, min=0)))
         for sid, st, sh, row in zip(*(cols[c] for c in ("id", "status", "shard", "row")),
                                     strict=True):
             if st not in STATUSES:
-                raise bad(f"sample {sid!r} has status {st!r}")
-            if st == "kept" and not (isinstance(sh, int) and isinstance(row, int) and row >= 0):
-                raise bad(f"kept sample {sid!r} has shard {sh!r}, row {row!r}")
+                raise bad(f"sample {show(sid)} has status {show(st)}")
+            # shard and row are integers or null (the column check above)
+            if st == "kept" and (sh is None or row is None or sh < 0 or row < 0):
+                raise bad(f"kept sample {show(sid)} has shard {show(sh)}, row {show(row)}")
         counts = m.get("counts")
         if not isinstance(counts, dict):
             raise bad("no 'counts' object")
-        return cls(dataset=str(m.get("dataset", "")), split=str(m.get("split", "")),
-                   config_hash=str(m.get("config_hash", "")), config=m.get("config") or {},
-                   counts=counts, scale_factor=m.get("scale_factor"),
-                   filter_chain=m.get("filter_chain") or [],
-                   shards=[ManifestShard(int(s["index"]), s["file"], str(s.get("sha256", "")),
-                                         int(s.get("bytes") or 0), int(s.get("samples") or 0))
-                           for s in shards],
-                   samples=cols, sdfprep_version=str(m.get("sdfprep_version", "")),
+        cw = f"{where}: counts"
+        for name in ("total", "kept", "failed"):
+            typed(counts, name, int, where=cw, default=0, min=0)
+        rejected = typed(counts, "rejected", dict, where=cw, default={})
+        for key in rejected:
+            typed(rejected, key, int, where=f"{cw}: rejected", min=0)
+        chain = typed(m, "filter_chain", list, where=where, default=None, none=True) or []
+        for i, step in enumerate(chain):
+            if not (isinstance(step, list) and len(step) == 2 and isinstance(step[0], str)
+                    and is_kind(step[1], int)):
+                raise bad(f"filter_chain[{i}] is {show(step)}, not [step, samples]")
+        sf = typed(m, "scale_factor", float, where=where, default=None, none=True)
+        if sf is not None and sf <= 0:
+            raise bad(f"scale_factor {show(sf)} is not positive")
+        id_list = m.get("id_list")
+        return cls(dataset=typed(m, "dataset", str, where=where, default=""),
+                   split=typed(m, "split", str, where=where, default=""),
+                   config_hash=typed(m, "config_hash", str, where=where, default=""),
+                   config=typed(m, "config", dict, where=where, default=None, none=True) or {},
+                   counts=counts, scale_factor=sf, filter_chain=chain, shards=listed,
+                   samples=cols,
+                   sdfprep_version=typed(m, "sdfprep_version", str, where=where, default=""),
                    format_version=version,
-                   id_list=m.get("id_list") if isinstance(m.get("id_list"), dict) else None)
+                   id_list=id_list if isinstance(id_list, dict) else None)
 
     @classmethod
     def load(cls, out_dir) -> Manifest:
@@ -490,7 +567,53 @@ class Manifest:
         if not path.exists():
             raise DatasetError(f"{out_dir}: no manifest.json (not an sdfprep build, or "
                                "unfinished)")
-        return cls.from_dict(_read_json(path, "manifest"), str(path))
+        return cls.from_dict(_read_json(path, "manifest", MANIFEST_MAX_BYTES), str(path))
+
+
+#: Largest ``build.json`` read back (bytes): sdfprep writes a few kB.
+BUILD_JSON_MAX_BYTES = 16 << 20
+#: Known keys of ``build.json``'s ``reader`` (the reader's ``describe()``) and
+#: ``reader_options`` (its ``output_options()``), with their kinds: a path or option of
+#: another type would reach a reader's configuration.
+_READER_KINDS = {"obman_root": str, "shapenet_root": str, "mano_root": str,
+                 "dexycb_root": str, "hand_labels": str, "hand_labels_sha256": str,
+                 "split": str, "setup": str, "subset": str, "wrist_cap": str, "sides": list,
+                 "strict": bool, "frame_step": int}
+
+
+def read_build_json(path, error=DatasetError) -> dict:
+    """``build.json`` (a build's identity: dataset, split, configuration and its hash, the
+    reader's paths and options), read through the bounded JSON reader and checked field by
+    field: ``dataset`` and ``split`` strings, ``format_version`` an integer, ``config`` and
+    ``reader`` / ``reader_options`` objects whose known keys have their types (paths are
+    strings, ``sides`` a list of strings, ``strict`` a boolean, ``frame_step`` an integer
+    >= 1). Returns the parsed object.
+
+    Raises
+    ------
+    error
+        (Default DatasetError.) Missing, too large (16 MiB), not JSON, or a field of the wrong
+        type; the message names the file and the field.
+    """
+    where = str(path)
+    d = read_json(path, "build identity (build.json)", limit=BUILD_JSON_MAX_BYTES, error=error)
+    if not isinstance(d, dict):
+        raise error(f"{where}: a JSON {type(d).__name__}, not an object")
+    for name in ("dataset", "split"):
+        typed(d, name, str, where=where, error=error)
+    typed(d, "format_version", int, where=where, error=error, default=None, none=True)
+    for name in ("config_hash", "sdfprep_version", "id_list_sha256"):
+        typed(d, name, str, where=where, error=error, default=None, none=True)
+    typed(d, "config", dict, where=where, error=error, default=None, none=True)
+    for part in ("reader", "reader_options"):
+        sub = typed(d, part, dict, where=where, error=error, default=None, none=True) or {}
+        at = f"{where}: {part}"
+        for key, kind in _READER_KINDS.items():
+            typed(sub, key, kind, where=at, error=error, default=None, none=True,
+                  min=1 if key == "frame_step" else None)
+        if isinstance(sub.get("sides"), list):
+            check_list(sub["sides"], str, where=at, name="sides", error=error)
+    return d
 
 
 def load_manifest(out_dir) -> Manifest:

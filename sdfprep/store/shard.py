@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import secrets
 import stat
 from pathlib import Path
 
@@ -96,7 +98,9 @@ class ShardWriter:
     Parameters
     ----------
     path : path
-        Final file name (``shard-00000.h5``); data go to ``path + ".tmp"`` until closed.
+        Final file name (``shard-00000.h5``); data go to a unique temporary name beside it
+        (``<name>.tmp-<pid>-<random>``, created by HDF5 in exclusive mode, so a link or file
+        planted at that name is never opened) until closed.
     attrs : dict
         Root attributes to add (dataset, split, shard_index, config_json, config_hash).
     precision : {"1um", "float32", "float16"}
@@ -109,9 +113,10 @@ class ShardWriter:
                  compression_level: int = 4):
         h5py = require("h5py")
         self.path = Path(path)
-        self.tmp = self.path.with_name(self.path.name + ".tmp")
-        self.tmp.unlink(missing_ok=True)
-        self.file = h5py.File(self.tmp, "w", libver="latest")
+        self.tmp = self.path.with_name(
+            f"{self.path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+        # "x": HDF5 creates the file with O_CREAT | O_EXCL, which never follows a link
+        self.file = h5py.File(self.tmp, "x", libver="latest")
         self.n = 0
         self.rows = 0
         self._hash = hashlib.sha256()
@@ -305,16 +310,231 @@ def open_shard(path, mode: str = "r", locking: bool | None = None):
         f = h5py.File(path, mode, **kw)
     except (OSError, ValueError) as exc:
         raise DatasetError(f"{path}: cannot open shard ({exc})") from exc
-    if f.attrs.get("format") != SHARD_FORMAT:
+    try:
+        check_shard_attrs(f, path)
+        check_declared_sizes(f, path)
+    except BaseException:
         f.close()
+        raise
+    return f
+
+
+#: Largest ratio of a filtered (compressed) dataset's declared bytes to the bytes the file
+#: stores for it. sdfprep's shards compress by at most ~4x (point labels under deflate; the
+#: points ~1.7x under scale-offset); deflate itself reaches ~1000x on zeros, and a dataset
+#: whose chunks were never written stores nothing at all. Reading a shard that passes
+#: allocates at most this multiple of its size.
+DECLARED_RATIO_MAX = 64
+#: Bytes of one HDF5 chunk (HDF5 inflates whole chunks into a buffer of this size; sdfprep
+#: writes 10 kB point chunks and 64 kB payload chunks).
+CHUNK_MAX_BYTES = 16 << 20
+#: Bytes of one embedded image (``images``): a JPEG crop is ~20 kB, a full 640 x 480 DexYCB
+#: frame ~100 kB.
+IMAGE_MAX_BYTES = 16 << 20
+#: The shard's datasets outside ``samples/`` that readers read (``samples/`` is read whole).
+_READ_DATASETS = ("points", "hand_triangle", "point_labels", "block_rows", "images",
+                  "images_offsets", "meta_json", "meta_json_offsets")
+
+
+def check_declared_sizes(f, path) -> None:
+    """Check every dataset a reader reads against the bytes the file holds for it, before
+    anything is read (metadata only).
+
+    h5py allocates a read's result from the dataset's declared shape and fills unwritten
+    chunks with the fill value, so a 3.7 MB file can declare an 8 GB dataset. Each of
+    :data:`_READ_DATASETS` and every ``samples/`` member must be stored in this file
+    (chunked, contiguous or compact: no external or virtual storage, which would read other
+    files), have chunks of at most :data:`CHUNK_MAX_BYTES`, and declare no more bytes than
+    it stores: at most as many when unfiltered (every byte written), at most
+    :data:`DECLARED_RATIO_MAX` times as many when compressed. The bytes stored by them all
+    are at most the file's size.
+
+    Raises
+    ------
+    DatasetError
+        Naming ``path`` and the first dataset that is refused.
+    """
+    require("h5py")
+    from h5py import h5d, h5g, h5z
+
+    plain_filters = {h5z.FILTER_SHUFFLE, h5z.FILTER_FLETCHER32}
+    try:
+        size = os.stat(path).st_size
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot stat the shard ({exc})") from None
+    names = [n for n in _READ_DATASETS if n in f]
+    group = f.get("samples")
+    if group is not None and hasattr(group, "keys"):
+        names += [f"samples/{n}" for n in group]
+    stored_total = 0
+    for name in names:
+        # HDF5's own calls: h5py's Dataset objects cost several times more per dataset, and
+        # every reader opens every shard
+        try:
+            if h5g.get_objinfo(f.id, name.encode()).type != h5g.DATASET:
+                continue  # the schema check names what is missing or of the wrong kind
+            dsid = h5d.open(f.id, name.encode())
+            declared = dsid.get_space().get_simple_extent_npoints() * dsid.dtype.itemsize
+            dcpl = dsid.get_create_plist()
+            layout = dcpl.get_layout()
+            external = dcpl.get_external_count()
+            filters = {dcpl.get_filter(i)[0] for i in range(dcpl.get_nfilters())}
+            stored = dsid.get_storage_size()
+            chunk = (math.prod(dcpl.get_chunk()) * dsid.dtype.itemsize
+                     if layout == h5d.CHUNKED else 0)
+        except (OSError, TypeError, ValueError, KeyError, RuntimeError) as exc:
+            raise DatasetError(f"{path}: dataset {name} cannot be inspected ({exc})") from None
+        if external or layout not in (h5d.CHUNKED, h5d.CONTIGUOUS, h5d.COMPACT):
+            raise DatasetError(f"{path}: dataset {name} is stored outside the shard (external "
+                               "or virtual storage); sdfprep never writes one")
+        if chunk > CHUNK_MAX_BYTES:
+            raise DatasetError(f"{path}: dataset {name} has chunks of {chunk} bytes (at most "
+                               f"{CHUNK_MAX_BYTES}); not an sdfprep shard")
+        ratio = DECLARED_RATIO_MAX if filters - plain_filters else 1
+        if declared > ratio * stored:
+            raise DatasetError(
+                f"{path}: dataset {name} declares {dsid.dtype} {dsid.shape} ({declared} bytes) "
+                f"but the file stores {stored} bytes of it"
+                + (f" (at most 1:{ratio} compression)" if ratio > 1 else "")
+                + "; a damaged or forged shard (unwritten or inflated data)")
+        stored_total += stored
+    if stored_total > size:
+        raise DatasetError(f"{path}: its datasets claim {stored_total} stored bytes in a file "
+                           f"of {size}; a damaged or forged shard")
+
+
+def _read_attrs(f, path) -> dict:
+    """The root attributes of ``f`` in one pass; DatasetError naming the file and the first
+    attribute h5py cannot convert (a type sdfprep never writes)."""
+    try:
+        return dict(f.attrs)
+    except (OSError, TypeError, ValueError, KeyError):
+        for name in list(f.attrs):
+            try:
+                f.attrs[name]
+            except (OSError, TypeError, ValueError, KeyError) as exc:
+                raise DatasetError(f"{path}: shard attribute {name!r} cannot be read "
+                                   f"({exc})") from None
+        raise DatasetError(f"{path}: the shard attributes cannot be read") from None
+
+
+def _attr(attrs: dict, name: str, kind, path, *, required: bool = True):
+    """Root attribute ``name`` (from :func:`_read_attrs`) as a Python ``int``, ``float``
+    (finite) or ``str``; None when absent and not ``required``. DatasetError naming the file
+    and the attribute for any other type or shape."""
+    if name not in attrs:
+        if required:
+            raise DatasetError(f"{path}: shard attribute {name!r} is missing")
+        return None
+    v = attrs[name]
+    if kind is str:
+        if isinstance(v, bytes):
+            try:
+                v = v.decode("utf-8")
+            except UnicodeDecodeError:
+                raise DatasetError(f"{path}: shard attribute {name!r} is not UTF-8 text"
+                                   ) from None
+        if isinstance(v, str):
+            return str(v)
+    elif isinstance(v, (np.bool_, bool)):
+        pass
+    elif kind is int and isinstance(v, (int, np.integer)):
+        return int(v)
+    elif (kind is float and isinstance(v, (int, float, np.integer, np.floating))
+          and np.isfinite(v)):
+        return float(v)
+    raise DatasetError(f"{path}: shard attribute {name!r} must be "
+                       f"{ {int: 'an integer', float: 'a finite number', str: 'text'}[kind]}, "
+                       f"not {_show_attr(v)}")
+
+
+def _show_attr(v) -> str:
+    if isinstance(v, np.ndarray):
+        return f"an array {v.dtype} {v.shape}"
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+#: dtype kind of each stored field's dtype string (``"f4"`` -> ``"f"``), computed once.
+_KINDS = {dt: np.dtype(dt).kind for _, dt in SAMPLE_FIELDS.values()}
+
+
+def check_shard_attrs(f, path) -> None:
+    """Check the root attributes and the dataset layout of an open shard ``f`` against the
+    schema, before any reader believes them (metadata only: no dataset is read).
+
+    Attributes: ``format`` and ``format_version`` (this sdfprep's), ``n_samples`` and
+    ``n_points`` integers >= 0, ``point_quantum`` a finite number > 0, ``dataset``,
+    ``split`` and the column names text, ``shard_index`` an integer >= 0. Datasets:
+    ``points`` (n_points, 5) integers or floats, ``hand_triangle`` (n_points,),
+    ``point_labels`` (n_points, 3), ``block_rows`` (n_samples, 4, 2) integers, every
+    ``samples/<field>`` present of (n_samples, *shape) and the dtype kind of
+    :data:`SAMPLE_FIELDS`, ``images`` / ``meta_json`` 1-D bytes with offsets (n_samples + 1,)
+    integers.
+
+    Raises
+    ------
+    DatasetError
+        Naming ``path`` and the first attribute or dataset that is wrong.
+    """
+    attrs = _read_attrs(f, path)
+    if _attr(attrs, "format", str, path, required=False) != SHARD_FORMAT:
         raise DatasetError(f"{path}: not an sdfprep shard")
-    if int(f.attrs.get("format_version", -1)) != SHARD_FORMAT_VERSION:
-        v = f.attrs.get("format_version")
-        f.close()
+    v = _attr(attrs, "format_version", int, path, required=False)
+    if v != SHARD_FORMAT_VERSION:
         raise DatasetError(f"{path}: shard format version {v} is not supported by sdfprep "
                            f"{__version__} (expected {SHARD_FORMAT_VERSION}); rebuild it "
                            "(same command with --overwrite)")
-    return f
+    n = _attr(attrs, "n_samples", int, path)
+    quantum = _attr(attrs, "point_quantum", float, path)
+    for name in ("dataset", "split"):
+        _attr(attrs, name, str, path)
+    for name in ("point_columns", "label_columns", "blocks", "point_precision", "units",
+                 "config_hash", "content_sha256"):
+        _attr(attrs, name, str, path, required=False)
+    index = _attr(attrs, "shard_index", int, path, required=False)
+    points = _attr(attrs, "n_points", int, path, required=False)
+    if n < 0 or (index is not None and index < 0) or (points is not None and points < 0):
+        raise DatasetError(f"{path}: negative count in the shard attributes (n_samples {n}, "
+                           f"n_points {points}, shard_index {index})")
+    if quantum <= 0:
+        raise DatasetError(f"{path}: shard attribute 'point_quantum' is {quantum}, not > 0")
+
+    h5py = require("h5py")
+
+    def dataset(name: str, shape: tuple, kinds: str, parent=f, prefix: str = "",
+                required: bool = True):
+        try:
+            ds = parent.get(name)
+            ok = isinstance(ds, h5py.Dataset)
+            dims, dtype = (ds.shape, ds.dtype) if ok else (None, None)
+        except (OSError, TypeError, ValueError, KeyError) as exc:
+            raise DatasetError(f"{path}: dataset {prefix}{name} cannot be opened ({exc})"
+                               ) from None
+        if ds is None and not required:
+            return None
+        if not ok:
+            raise DatasetError(f"{path}: dataset {prefix}{name} is missing")
+        if (len(dims) != len(shape) or dtype.kind not in kinds
+                or any(w is not None and d != w for d, w in zip(dims, shape, strict=True))):
+            want = "(" + ", ".join("*" if w is None else str(w) for w in shape) + ")"
+            raise DatasetError(f"{path}: dataset {prefix}{name} is {dtype} {dims}, the schema "
+                               f"says {want} of kind {kinds!r}")
+        return dims
+
+    p = dataset("points", (points, 5), "iuf")[0]
+    dataset("hand_triangle", (p,), "iu")
+    dataset("point_labels", (p, 3), "iu")
+    dataset("block_rows", (n, 4, 2), "iu")
+    for name in ("images", "meta_json"):
+        dataset(name, (None,), "u")
+        dataset(f"{name}_offsets", (n + 1,), "iu")
+    group = f.get("samples")
+    if group is None or not hasattr(group, "keys"):
+        raise DatasetError(f"{path}: group samples is missing")
+    for name, (shape, dt) in SAMPLE_FIELDS.items():
+        dataset(name, (n, *shape), _KINDS[dt], parent=group, prefix="samples/",
+                required=False)
 
 
 def encode_points(points_m, dtype, quantum: float) -> np.ndarray:
@@ -410,6 +630,10 @@ def read_sample_points(f, row: int) -> dict:
         block name -> dict(points (n, 5) float32 [x, y, z, sdf_hand, sdf_obj] in the wrist
         frame, metres; hand_triangle (n,) int16; labels (n, 3) uint8 [coarse, fine, noise]).
     """
+    n = len(f["block_rows"])
+    if not 0 <= row < n:
+        raise DatasetError(f"{f.filename}: sample row {row} does not exist (the shard holds "
+                           f"{n}); the manifest does not match the shard")
     ranges = validate_block_rows(read_rows(f["block_rows"], row, row + 1, f.filename),
                                  len(f["points"]), f.filename)[0]
     q = float(f.attrs["point_quantum"])

@@ -24,6 +24,9 @@ import math
 import os
 from pathlib import Path
 
+from .._pickle import short_repr
+from .._records import read_json
+from .._yaml import YamlLimits, load_bounded_yaml
 from ..errors import ConfigError
 
 #: Per dataset: (epochs, learning-rate interval in epochs, first epoch (0-based) of the SDF
@@ -37,6 +40,23 @@ RUNTIME_FIELDS = ("epochs", "device", "workers", "snapshot_every", "mano_root",
                   "backbone_weights")
 #: Largest config file read (bytes): a config is a few hundred bytes.
 MAX_CONFIG_BYTES = 1 << 20
+#: What a YAML config may hold, checked on the parser's events before any value is built (a
+#: 494-byte alias bomb otherwise builds a value whose repr, in a validation message, runs for
+#: gigabytes). A config has ~40 settings and three short lists, nests two deep, has no
+#: aliases; its longest scalars are paths (PATH_MAX is 4096).
+CONFIG_YAML_LIMITS = YamlLimits(max_bytes=MAX_CONFIG_BYTES, max_aliases=64, max_nodes=10_000,
+                                max_depth=8, max_scalar_chars=4096)
+#: Nesting depth of a JSON config (``json.loads`` recurses once per level).
+CONFIG_JSON_MAX_DEPTH = 8
+#: Characters of a value quoted in a validation message.
+MESSAGE_VALUE_CHARS = 80
+
+
+def shown(value) -> str:
+    """``repr(value)`` bounded in cost and to :data:`MESSAGE_VALUE_CHARS` characters, for
+    messages about values read from a file."""
+    r = short_repr(value)
+    return r if len(r) <= MESSAGE_VALUE_CHARS else r[:MESSAGE_VALUE_CHARS - 3] + "..."
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,7 +216,7 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
         def bad(name, why):
-            raise ConfigError(f"train config: {name} = {getattr(self, name)!r}: {why}")
+            raise ConfigError(f"train config: {name} = {shown(getattr(self, name))}: {why}")
 
         def integer(name, lo, none_ok=False):
             v = getattr(self, name)
@@ -316,14 +336,14 @@ class TrainConfig:
             raise ConfigError(f"{source}: expected a mapping of settings, found "
                               f"{type(d).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(map(str, d)) - names)
+        unknown = sorted({k if isinstance(k, str) else shown(k) for k in d} - names)
         if unknown:
-            raise ConfigError(f"{source}: unknown setting(s) {unknown} (known: "
+            raise ConfigError(f"{source}: unknown setting(s) {shown(unknown)} (known: "
                               f"{sorted(names)})")
         try:
             return cls(**d)
         except TypeError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
+            raise ConfigError(f"{source}: {str(exc)[:200]}") from None
 
     def replace(self, **changes) -> TrainConfig:
         """A validated copy with ``changes`` (unknown names: ConfigError)."""
@@ -350,34 +370,24 @@ def _yaml_loader():
 def load_config_file(path) -> dict:
     """Settings from a JSON (``.json``) or YAML (``.yaml``, ``.yml``) file, as a dict.
 
+    Both are read bounded: at most :data:`MAX_CONFIG_BYTES`; a YAML file within
+    :data:`CONFIG_YAML_LIMITS` (aliases, nodes with aliases followed, depth, scalar length,
+    checked on the parser's events before anything is built); JSON through
+    :func:`sdfprep._records.read_json`, nested at most :data:`CONFIG_JSON_MAX_DEPTH` deep
+    (checked before parsing, without recursion).
+
     Raises
     ------
     ConfigError
-        Missing, too large (> 1 MiB), unparsable, or not a mapping.
+        Missing, too large, beyond those limits, unparsable, or not a mapping; naming the file.
     """
     p = Path(os.fspath(path))
-    try:
-        size = p.stat().st_size
-        if size > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{p}: config file of {size} bytes is too large "
-                              f"(> {MAX_CONFIG_BYTES})")
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the config file ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: the config file is not UTF-8 text") from None
     if p.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        try:
-            d = yaml.load(text, Loader=_yaml_loader())
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: invalid YAML ({exc})") from None
+        d = load_bounded_yaml(p, "config file", CONFIG_YAML_LIMITS, loader=_yaml_loader(),
+                              kind="train config", error=ConfigError)
     else:
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{p}: invalid JSON ({exc})") from None
+        d = read_json(p, "config file", limit=MAX_CONFIG_BYTES, max_depth=CONFIG_JSON_MAX_DEPTH,
+                      error=ConfigError)
     if d is None:
         d = {}
     if not isinstance(d, dict):
@@ -386,5 +396,5 @@ def load_config_file(path) -> dict:
     return d
 
 
-__all__ = ["TrainConfig", "load_config_file", "LOSS_NAMES", "DATASET_SCHEDULES",
+__all__ = ["TrainConfig", "load_config_file", "shown", "LOSS_NAMES", "DATASET_SCHEDULES",
            "RUNTIME_FIELDS"]

@@ -21,7 +21,6 @@ and with ``DistributedSampler``.
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 
@@ -280,7 +279,7 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         u, words = self.draws(index, epoch)
         k, row = int(self.index.shard[index]), int(self.index.row[index])
         meta = self.reader.meta(k)
-        ranges = meta["block_rows"][row].tolist()
+        ranges = meta["block_rows"][self.reader.check_row(k, row)].tolist()
         radius = float(meta["norm_radius"][row])
         # u is drawn always: the windows do not depend on augment
         angle = u * math.radians(self.rotation_deg) if self.augment else 0.0
@@ -351,17 +350,17 @@ class HandObjectSDFDataset(torch.utils.data.Dataset):
         return out
 
     def _image(self, k, row, K, R, angle):
-        from PIL import Image
+        from .._images import decode_image
 
         data = self.reader.payload(k, "images", row)
         if not data:
             raise DatasetError(f"{self.reader.paths[k]}: sample row {row} has no embedded "
                                "image (built with --no-images?); use image=False")
-        with Image.open(io.BytesIO(data)) as im:
-            im = im.convert("RGB")
-            if angle:
-                im = rotate_image(im, K, R)
-            a = np.asarray(im)
+        im = decode_image(data, f"{self.reader.paths[k]}: sample row {row}",
+                          what="embedded image")
+        if angle:
+            im = rotate_image(im, K, R)
+        a = np.asarray(im)
         x = np.ascontiguousarray(a.transpose(2, 0, 1)) * self._img_scale + self._img_bias
         return torch.from_numpy(x)
 

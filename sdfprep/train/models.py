@@ -40,6 +40,7 @@ import numpy as np
 from .._optional import require
 from ..errors import ConfigError
 from ..mano.constants import NUM_BETAS
+from ._torchfile import check_torch_file
 from .mano_layer import ManoLayer
 
 torch = require("torch")
@@ -62,9 +63,12 @@ def _load_backbone_weights(net, path) -> None:
     """Load a ResNet-18 state dict file into ``net`` (the ``fc`` layer is ignored).
 
     Accepts a plain state dict, or one under ``"state_dict"`` / ``"model"``; key prefixes
-    ``module.``, ``backbone.``, ``encoder.`` are stripped. Read with ``weights_only=True``.
+    ``module.``, ``backbone.``, ``encoder.`` are stripped. Read with ``weights_only=True``
+    after :func:`~sdfprep.train._torchfile.check_torch_file` (no record inflating past the
+    file, no legacy format).
     """
     p = Path(os.fspath(path))
+    check_torch_file(p, "backbone weights file", ConfigError)
     try:
         obj = torch.load(p, map_location="cpu", weights_only=True)
     except FileNotFoundError:

@@ -23,7 +23,6 @@ is written atomically (temporary name, fsync, rename).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .._files import atomic_write, atomic_write_json
+from .._records import read_json
 from ..errors import ConfigError, DatasetError, MeshError, MissingDependencyError
 from ..export import checked_sample_id
 
@@ -46,6 +46,8 @@ PARTS = ("hand", "obj")
 MESH_FORMATS = ("ply", "obj")
 #: Default query points per call of ``sdf_fn`` (float32 (N, 3): 3 MiB per chunk).
 DEFAULT_CHUNK = 262_144
+#: Largest ``<id>_pred.json`` read back (bytes): sdfprep writes about 2 kB.
+PREDICTION_MAX_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -484,12 +486,12 @@ def read_prediction(directory, sample_id: str) -> dict:
         An unreadable file, or a value of the wrong shape or not finite (naming the file).
     """
     path = Path(directory) / prediction_filename(sample_id)
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():
         return {}
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise DatasetError(f"{path}: unreadable prediction file ({exc})") from exc
+    # bounded: at most PREDICTION_MAX_BYTES, nested at most 4 deep (the joints' list of
+    # lists), UTF-8, no duplicate keys, no NaN (sdfprep writes only finite values)
+    d = read_json(path, "prediction file", limit=PREDICTION_MAX_BYTES, max_depth=4,
+                  constants=False)
     if not isinstance(d, dict):
         raise DatasetError(f"{path}: expected a JSON object")
     out = {}

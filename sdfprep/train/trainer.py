@@ -35,9 +35,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from .._files import atomic_write, atomic_write_json, is_empty_dir
+from .._files import Target, atomic_write, atomic_write_json, is_empty_dir
 from .._optional import require
+from .._records import field as typed
+from .._records import read_json, show
 from ..errors import ConfigError, TrainingError
+from ._torchfile import check_torch_file
 from .config import TrainConfig
 from .losses import TERMS, alignsdf_losses
 
@@ -51,6 +54,8 @@ FORMAT_VERSION = 1
 #: What ``overwrite=True`` deletes from a run directory (nothing else is touched).
 RUN_FILES = ("config.json", "metrics.jsonl", "loss_curve.png")
 RUN_DIRS = ("checkpoints",)
+#: Largest run ``config.json`` read back (bytes): the build may be a list of shard files.
+RUN_CONFIG_MAX_BYTES = 16 << 20
 #: Metrics of each epoch (besides the loss terms) in metrics.jsonl and the history.
 _STEP_KEYS = ("total", "sdf") + TERMS
 
@@ -118,12 +123,22 @@ def _run_meta(cfg: TrainConfig, build, dataset) -> dict:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: unreadable {what} ({exc})") from None
+    """A run's JSON record (``config.json``) through the bounded reader (at most
+    :data:`RUN_CONFIG_MAX_BYTES`, UTF-8, nested at most 32 deep, no duplicate keys, no
+    NaN), checked: an object whose ``format`` is a string and ``build`` a path string or a
+    list of them. ConfigError naming the file and field otherwise."""
+    d = read_json(path, what, limit=RUN_CONFIG_MAX_BYTES, constants=False, error=ConfigError)
     if not isinstance(d, dict):
         raise ConfigError(f"{path}: {what} is not a JSON object")
+    where = str(path)
+    typed(d, "format", str, where=where, error=ConfigError, default=None, none=True)
+    typed(d, "identity_hash", str, where=where, error=ConfigError, default=None, none=True)
+    typed(d, "config", dict, where=where, error=ConfigError, default=None, none=True)
+    build = d.get("build")
+    if not (build is None or isinstance(build, str)
+            or (isinstance(build, list) and all(isinstance(b, str) for b in build))):
+        raise ConfigError(f"{where}: field 'build' must be a path or a list of paths, not "
+                          f"{show(build)}")
     return d
 
 
@@ -161,6 +176,7 @@ def _torch_save_bytes(obj) -> bytes:
 
 
 def _load_checkpoint(path: Path, device) -> dict:
+    check_torch_file(path, "checkpoint", TrainingError)
     try:
         ck = torch.load(path, map_location=device, weights_only=True)
     except FileNotFoundError:
@@ -177,12 +193,12 @@ def _load_checkpoint(path: Path, device) -> dict:
 
 def _write_metrics(run: Path, history: list) -> None:
     text = "".join(json.dumps(h, sort_keys=True) + "\n" for h in history)
-    atomic_write(run / "metrics.jsonl", text.encode("utf-8"))
+    atomic_write(run / "metrics.jsonl", text.encode("utf-8"), root=run)
 
 
 def _append_metrics(run: Path, entry: dict) -> None:
-    with open(run / "metrics.jsonl", "a", encoding="utf-8") as fh:
-        fh.write(json.dumps(entry, sort_keys=True) + "\n")
+    # appended in place (a link or hard link there is refused, never written through)
+    Target(run).append_text("metrics.jsonl", json.dumps(entry, sort_keys=True) + "\n")
 
 
 def plot_loss_curve(history: list, path) -> None:
@@ -253,10 +269,62 @@ def _rng_state(device) -> dict:
     return st
 
 
-def _set_rng_state(st: dict, device) -> None:
-    torch.set_rng_state(st["torch"].cpu())
-    if device.type == "cuda" and "cuda" in st:
-        torch.cuda.set_rng_state_all([s.cpu() for s in st["cuda"]])
+def _set_rng_state(st: dict, device, path) -> None:
+    """Restore the RNG states :func:`_resume_state` checked the types of; a state torch
+    refuses (a tensor of the wrong size) is a TrainingError naming the checkpoint."""
+    try:
+        torch.set_rng_state(st["torch"].cpu())
+        if device.type == "cuda" and "cuda" in st:
+            torch.cuda.set_rng_state_all([s.cpu() for s in st["cuda"]])
+    except (RuntimeError, ValueError, TypeError) as exc:
+        raise TrainingError(f"{path}: field 'rng' is not a torch RNG state "
+                            f"({show(str(exc), 120)})") from None
+
+
+def _is_byte_state(t) -> bool:
+    return isinstance(t, torch.Tensor) and t.dtype == torch.uint8 and t.dim() == 1
+
+
+def _resume_state(ck: dict, path) -> tuple[list, int]:
+    """The checked resume fields of a training checkpoint: ``(history, epoch)``.
+
+    ``epoch`` (epochs done) must be an integer in ``[0, config.epochs]`` of the config the
+    checkpoint was saved with, and equal to the length of ``history``, a list of one metrics
+    object per finished epoch (``epoch`` 0, 1, ..., numbers or null elsewhere); ``rng`` an
+    object holding the torch generator state (a 1-D uint8 tensor; ``cuda``, when present,
+    a list of them); ``model``, ``optimizer`` and ``scheduler`` objects. So a checkpoint
+    edited to claim 10**12 epochs is refused instead of reporting the run finished.
+
+    Raises
+    ------
+    TrainingError
+        Naming the checkpoint and the field.
+    """
+    where = str(path)
+    for name in ("model", "optimizer", "scheduler", "config"):
+        if not isinstance(ck.get(name), dict):
+            raise TrainingError(f"{where}: field {name!r} is missing or not a mapping "
+                                f"({show(type(ck.get(name)).__name__)})")
+    epochs = typed(ck["config"], "epochs", int, where=f"{where}: config", min=1,
+                   error=TrainingError)
+    epoch = typed(ck, "epoch", int, where=where, min=0, max=epochs, error=TrainingError)
+    history = ck.get("history")
+    if not isinstance(history, list) or len(history) != epoch:
+        raise TrainingError(f"{where}: field 'history' must list the {epoch} finished epochs, "
+                            f"found {show(history)}")
+    for i, h in enumerate(history):
+        if not (isinstance(h, dict) and h.get("epoch") == i and not isinstance(h["epoch"], bool)
+                and all(isinstance(k, str) and (v is None or isinstance(v, (int, float, str)))
+                        for k, v in h.items())):
+            raise TrainingError(f"{where}: history[{i}] is not the metrics of epoch {i} "
+                                f"({show(h)})")
+    rng = ck.get("rng")
+    if not (isinstance(rng, dict) and _is_byte_state(rng.get("torch"))
+            and (("cuda" not in rng) or (isinstance(rng["cuda"], list)
+                                         and all(_is_byte_state(t) for t in rng["cuda"])))):
+        raise TrainingError(f"{where}: field 'rng' is missing or not a torch RNG state "
+                            f"({show(rng)})")
+    return list(history), epoch
 
 
 # ============================================================================ the loop
@@ -323,11 +391,15 @@ def train(build, run_dir, config: TrainConfig | None = None, *, progress=None,
     run = Path(os.fspath(run_dir))
     meta = _run_meta(cfg, build, dataset)
     resume = _prepare_run_dir(run, meta, overwrite)
-    run.mkdir(parents=True, exist_ok=True)
+    # checked before the first epoch: a checkpoints/ that is a link is refused, not written
+    target = Target(run)
+    if os.path.lexists(run / "checkpoints"):
+        target.dir("checkpoints", create=False)
 
     torch.manual_seed(cfg.seed)
     if resume:
         ck = _load_checkpoint(run / "checkpoints" / "latest.pt", device)
+        resumed = _resume_state(ck, run / "checkpoints" / "latest.pt")
         model = _build_model(dataclasses.replace(cfg, backbone_weights=None), None, device)
         model.config = cfg
     else:
@@ -345,9 +417,8 @@ def train(build, run_dir, config: TrainConfig | None = None, *, progress=None,
         except (KeyError, RuntimeError, ValueError) as exc:
             raise TrainingError(f"{run / 'checkpoints' / 'latest.pt'}: does not fit this "
                                 f"model ({exc})") from None
-        _set_rng_state(ck["rng"], device)
-        history = list(ck["history"])
-        start = int(ck["epoch"])
+        _set_rng_state(ck["rng"], device, run / "checkpoints" / "latest.pt")
+        history, start = resumed
         _write_metrics(run, history)  # drop lines of epochs after the checkpoint
         log.info("resuming %s at epoch %d of %d", run, start, cfg.epochs)
     else:
@@ -432,8 +503,7 @@ def _save_checkpoint(run, model, optimizer, scheduler, cfg, done, history, devic
           "scheduler": scheduler.state_dict(), "rng": _rng_state(device),
           "history": history}
     data = _torch_save_bytes(ck)
-    d = run / "checkpoints"
-    d.mkdir(exist_ok=True)
+    d = Target(run).dir("checkpoints")
     atomic_write(d / "latest.pt", data)
     if cfg.snapshot_every and done % cfg.snapshot_every == 0:
         # Weights only (~70 MB for (g) instead of ~210 MB): a snapshot is for evaluating or
@@ -498,9 +568,11 @@ def load_run(run_dir, device: str = "cpu", checkpoint: str = "latest"):
     model = _build_model(dataclasses.replace(cfg, backbone_weights=None), None,
                          torch.device("cpu"))
     model.config = cfg
+    if not isinstance(ck.get("model"), dict):
+        raise TrainingError(f"{path}: field 'model' is missing or not a mapping")
     try:
         model.load_state_dict(ck["model"])
-    except (KeyError, RuntimeError) as exc:
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         raise TrainingError(f"{path}: does not fit the run's model ({exc})") from None
     return model.to(dev).eval(), cfg
 

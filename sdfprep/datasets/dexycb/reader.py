@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import io
 import logging
-import re
 import threading
 import zipfile
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..._files import plain_name
 from ..._npz import read_npz_member
 from ...errors import ConfigError, DatasetError, MeshError, SdfprepError, error_context
 from ...filters import Rejection
@@ -92,17 +92,10 @@ def _small_npz_member(z: zipfile.ZipFile, key: str, path) -> np.ndarray:
                                 f"{LABEL_MAX_ELEMENTS} elements")
 
 
-_PLAIN_NAME = re.compile(r"[A-Za-z0-9_.\-]+")
-
-
 def _plain_name(value, what: str) -> str:
-    """``value`` if it can be one path component (no separator, not ``.``/``..``): names
+    """``value`` if it can be one path component (:func:`sdfprep._files.plain_name`): names
     that come from ``meta.yml`` (``mano_calib``, camera serials) become file paths."""
-    if not isinstance(value, str) or _PLAIN_NAME.fullmatch(value) is None \
-            or value in (".", ".."):
-        raise DatasetError(f"{what} {value!r} is not a plain file name; refusing to use it "
-                           "as a path")
-    return value
+    return plain_name(value, what, DatasetError)
 
 
 class DexYCBReader:
@@ -562,18 +555,12 @@ class DexYCBReader:
         )
 
     def _crop_bytes(self, ref: SampleRef, origin) -> bytes:
-        from PIL import Image, UnidentifiedImageError
+        from ..._images import decode_image
 
         path = self.root / ref.color_relpath
         if not path.is_file():
             raise DatasetError(f"{ref.describe()}: colour image {path} not found")
-        try:
-            with Image.open(path) as im:
-                im = im.convert("RGB")
-                im.load()
-        except (OSError, UnidentifiedImageError, ValueError) as exc:
-            raise DatasetError(f"{ref.describe()}: colour image {path} is unreadable "
-                               f"({type(exc).__name__}: {exc})") from exc
+        im = decode_image(path, ref.describe(), what=f"colour image {path}")
         crop = render_crop(im, origin)
         buf = io.BytesIO()
         crop.save(buf, format="JPEG", quality=JPEG_QUALITY)

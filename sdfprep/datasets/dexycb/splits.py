@@ -41,6 +41,7 @@ from pathlib import Path
 
 import yaml
 
+from ..._yaml import YamlLimits, load_bounded_yaml
 from ...errors import ConfigError, DatasetError
 
 logger = logging.getLogger(__name__)
@@ -224,84 +225,19 @@ YAML_MAX_DEPTH = 16
 YAML_MAX_SCALAR_CHARS = 1024
 
 
-def _check_yaml_events(events, path, what: str) -> None:
-    """Refuse, from the parser's events and before anything is built, a YAML stream beyond
-    :data:`YAML_MAX_ALIASES`, :data:`YAML_MAX_NODES`, :data:`YAML_MAX_DEPTH` or
-    :data:`YAML_MAX_SCALAR_CHARS`."""
-    sizes: dict[str, int] = {}  # anchor -> nodes of the anchored value, aliases followed
-    open_: list[list] = []  # per open collection: [anchor, its nodes so far]
-    total = aliases = 0
-
-    def count(n: int):
-        nonlocal total
-        total += n
-        if total > YAML_MAX_NODES:
-            raise DatasetError(f"{path}: {what} expands to more than {YAML_MAX_NODES} YAML "
-                               "nodes with its aliases followed; refusing a possible alias bomb")
-
-    for ev in events:
-        if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
-            count(1)
-            open_.append([ev.anchor, 1])
-            if len(open_) > YAML_MAX_DEPTH:
-                raise DatasetError(f"{path}: {what} nests collections more than "
-                                   f"{YAML_MAX_DEPTH} deep; not a DexYCB YAML file")
-            continue
-        if isinstance(ev, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
-            anchor, n = open_.pop()
-        elif isinstance(ev, yaml.ScalarEvent):
-            if len(ev.value) > YAML_MAX_SCALAR_CHARS:
-                raise DatasetError(f"{path}: {what} holds a scalar of {len(ev.value)} "
-                                   f"characters (at most {YAML_MAX_SCALAR_CHARS}); not a "
-                                   "DexYCB YAML file")
-            anchor, n = ev.anchor, 1
-            count(1)
-        elif isinstance(ev, yaml.AliasEvent):
-            aliases += 1
-            if aliases > YAML_MAX_ALIASES:
-                raise DatasetError(f"{path}: {what} holds more than {YAML_MAX_ALIASES} YAML "
-                                   "aliases; refusing a possible alias bomb")
-            # an alias of a collection still open (a recursive alias) counts 1
-            anchor, n = None, sizes.get(ev.anchor, 1)
-            count(n)
-        else:
-            continue
-        if anchor is not None:
-            sizes[anchor] = n
-        if open_:
-            open_[-1][1] += n
+_LIMITS = YamlLimits(YAML_MAX_BYTES, YAML_MAX_ALIASES, YAML_MAX_NODES, YAML_MAX_DEPTH,
+                     YAML_MAX_SCALAR_CHARS)
 
 
 def load_yaml(path: str | os.PathLike, what: str = "YAML file"):
     """Read a DexYCB YAML file; DatasetError naming the file if it is missing, unparsable or
     holds a value PyYAML cannot convert, or is beyond the bounds above (checked on the
-    parser's events before anything is built): larger than :data:`YAML_MAX_BYTES`, more
-    than :data:`YAML_MAX_ALIASES` aliases or :data:`YAML_MAX_NODES` nodes once they are
-    followed, nested deeper than :data:`YAML_MAX_DEPTH`, a scalar longer than
-    :data:`YAML_MAX_SCALAR_CHARS`."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read(YAML_MAX_BYTES + 1)
-        if len(data) > YAML_MAX_BYTES:
-            raise DatasetError(f"{path}: {what} is larger than {YAML_MAX_BYTES} bytes; not a "
-                               "DexYCB YAML file")
-        text = data.decode("utf-8")
-        _check_yaml_events(yaml.parse(text, Loader=_MetaLoader), path, what)
-        return yaml.load(text, Loader=_MetaLoader)  # noqa: S506 - a SafeLoader subclass
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: {what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read {what} ({exc})") from exc
-    except yaml.YAMLError as exc:
-        raise DatasetError(
-            f"{path}: {what} is not valid YAML ({str(exc).splitlines()[0]})") from exc
-    except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError) as exc:
-        # PyYAML's constructors raise these for values they cannot convert (found by
-        # tests/hostile/test_fuzz.py): ``2020-13-45`` (ValueError), ``!!int ''`` (IndexError),
-        # ``!!bool maybe`` (KeyError), ``!!timestamp x`` (AttributeError)
-        raise DatasetError(f"{path}: {what} holds a value YAML cannot convert "
-                           f"({type(exc).__name__}: {str(exc)[:200]})") from exc
+    parser's events before anything is built, :func:`sdfprep._yaml.load_bounded_yaml`):
+    larger than :data:`YAML_MAX_BYTES`, more than :data:`YAML_MAX_ALIASES` aliases or
+    :data:`YAML_MAX_NODES` nodes once they are followed, nested deeper than
+    :data:`YAML_MAX_DEPTH`, a scalar longer than :data:`YAML_MAX_SCALAR_CHARS`."""
+    return load_bounded_yaml(path, what, _LIMITS, loader=_MetaLoader, kind="DexYCB YAML file",
+                             error=DatasetError)
 
 
 @dataclass(frozen=True)
