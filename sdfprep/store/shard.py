@@ -500,18 +500,24 @@ def check_shard_attrs(f, path) -> None:
     if quantum <= 0:
         raise DatasetError(f"{path}: shard attribute 'point_quantum' is {quantum}, not > 0")
 
-    h5py = require("h5py")
+    require("h5py")
+    from h5py import h5d, h5g
 
     def dataset(name: str, shape: tuple, kinds: str, parent=f, prefix: str = "",
                 required: bool = True):
+        # HDF5's own calls, as in check_declared_sizes: h5py's Dataset objects cost several
+        # times more per dataset, and every reader opens every shard
+        key = name.encode()
         try:
-            ds = parent.get(name)
-            ok = isinstance(ds, h5py.Dataset)
-            dims, dtype = (ds.shape, ds.dtype) if ok else (None, None)
-        except (OSError, TypeError, ValueError, KeyError) as exc:
+            present = key in parent.id
+            ok = present and h5g.get_objinfo(parent.id, key).type == h5g.DATASET
+            if ok:
+                dsid = h5d.open(parent.id, key)
+                dims, dtype = dsid.shape, dsid.dtype
+        except (OSError, TypeError, ValueError, KeyError, RuntimeError) as exc:
             raise DatasetError(f"{path}: dataset {prefix}{name} cannot be opened ({exc})"
                                ) from None
-        if ds is None and not required:
+        if not present and not required:
             return None
         if not ok:
             raise DatasetError(f"{path}: dataset {prefix}{name} is missing")
