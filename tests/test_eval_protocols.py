@@ -326,7 +326,8 @@ def test_evaluate_scores_ote_against_each_protocols_centre(dex_toy, protocol, ce
 
 def test_evaluate_command_protocol_option(dex_toy):
     """--protocol gsdf: recorded in the settings, the F-scores of a perfect prediction are
-    those of two independent samplings of one surface, Hve is not reported (a note says why); an unknown protocol is a usage error."""
+    those of two independent samplings of one surface, Hve is not reported (a note says
+    why); an unknown protocol is a usage error."""
     out = dex_toy["root"] / "g.json"
     r = CliRunner().invoke(cli, ["evaluate", str(dex_toy["pred"]), "--build",
                                  str(dex_toy["build"]), "--dexycb-root", "/nonexistent"])
