@@ -35,6 +35,7 @@ from itertools import chain
 import numpy as np
 
 from ._files import read_bounded
+from ._pickle import short_repr
 from .errors import DatasetError
 
 #: Default nesting bound of a record: sdfprep's records nest at most ~6 deep (the manifest's
@@ -46,14 +47,10 @@ _BLOCK = 1 << 22
 
 
 def show(value, limit: int = 60) -> str:
-    """``repr(value)`` cut to ``limit`` characters, for messages. Containers are described
-    by their type and length, so that formatting a hostile value never costs more than a
-    fixed amount."""
-    if isinstance(value, (list, dict, tuple)):
-        return f"a {type(value).__name__} of {len(value)}"
-    if isinstance(value, str) and len(value) > limit:
-        value = value[:limit]
-    text = repr(value)
+    """``repr(value)`` bounded in cost (:data:`sdfprep._pickle.short_repr`: a few elements
+    of a container, a few levels, long strings cut) and cut to ``limit`` characters, for
+    messages about values read from a file."""
+    text = short_repr(value)
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 

@@ -24,8 +24,7 @@ import math
 import os
 from pathlib import Path
 
-from .._pickle import short_repr
-from .._records import read_json
+from .._records import read_json, show
 from .._yaml import YamlLimits, load_bounded_yaml
 from ..errors import ConfigError
 
@@ -55,8 +54,7 @@ MESSAGE_VALUE_CHARS = 80
 def shown(value) -> str:
     """``repr(value)`` bounded in cost and to :data:`MESSAGE_VALUE_CHARS` characters, for
     messages about values read from a file."""
-    r = short_repr(value)
-    return r if len(r) <= MESSAGE_VALUE_CHARS else r[:MESSAGE_VALUE_CHARS - 3] + "..."
+    return show(value, MESSAGE_VALUE_CHARS)
 
 
 @dataclasses.dataclass(frozen=True)
