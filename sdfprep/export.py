@@ -38,6 +38,7 @@ import numpy as np
 from ._files import Target, atomic_open, atomic_write, is_empty_dir, plain_name
 from ._optional import require
 from .errors import ConfigError, DatasetError
+from .geometry.mesh import rotation_and_scale
 from .store import ShardReader, resolve_source
 
 log = logging.getLogger(__name__)
@@ -124,18 +125,6 @@ def box_of(lo, hi) -> np.ndarray:
     return np.vstack([(lo + hi) / 2.0, corners])
 
 
-def polar_rotation(T) -> np.ndarray:
-    """(3, 3) float64: the rotation of the polar decomposition of ``T[:3, :3]`` (the object
-    pose without its scale; gSDF's ``scipy.linalg.polar``), a proper rotation as the build's
-    ``object_rotation`` (stored in float32), recomputed here in float64."""
-    u, _, vt = np.linalg.svd(np.asarray(T, np.float64)[:3, :3])
-    R = u @ vt
-    if np.linalg.det(R) < 0:
-        u[:, -1] *= -1
-        R = u @ vt
-    return R
-
-
 #: What a build made before ``samples/object_rest_box`` existed is told.
 REBUILD_FOR_BOXES = (
     "built before sdfprep stored the object's box (samples/object_rest_box), so the "
@@ -186,7 +175,7 @@ class _Sample:
         self.coords_3d = self.joints_cam @ E.T
         T = m["object_transform"][row].astype(np.float64)
         self.object_transform = T
-        self.rotation = Ro = polar_rotation(T)
+        self.rotation = Ro = rotation_and_scale(T)[0]
         if object_vertices is not None:
             v_cam = np.asarray(object_vertices(sample_id, reader.meta_json(k, row)),
                                np.float64)

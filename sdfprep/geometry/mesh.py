@@ -282,3 +282,16 @@ def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
     h.update(np.asarray(f.shape, np.int64).tobytes())
     h.update(f.tobytes())
     return h.hexdigest()
+
+
+def rotation_and_scale(T) -> tuple[np.ndarray, float]:
+    """The pose of a 4x4 similarity without its scale: the closest proper rotation (polar
+    decomposition of ``T[:3, :3]``, as gSDF's ``scipy.linalg.polar``; a reflection's last
+    singular direction flipped) and the isotropic scale ``|det A|^(1/3)``, float64."""
+    A = np.asarray(T, np.float64)[:3, :3]
+    u, _, vt = np.linalg.svd(A)
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        u[:, -1] *= -1
+        R = u @ vt
+    return R, float(np.cbrt(abs(np.linalg.det(A))))

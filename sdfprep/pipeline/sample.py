@@ -17,6 +17,7 @@ from ..datasets.base import HandObjectSample
 from ..filters import Rejection, implausible_hand
 from ..geometry.contact import contact_measures
 from ..geometry.double_sided import DoubleSidedCache, DoubleSidedResult
+from ..geometry.mesh import rotation_and_scale
 from ..geometry.sampling import NOISE_UNIFORM, SOURCE_HAND, SOURCE_OBJECT, sample_sdf
 from ..geometry.signed import MeshSDF
 from ..mano.labels import point_part_labels
@@ -42,17 +43,6 @@ class SampleOutcome:
     stored: StoredSample | None = None
     measures: dict = field(default_factory=dict)
     seconds: float = 0.0
-
-
-def _rotation_scale(T: np.ndarray) -> tuple[np.ndarray, float]:
-    """Closest rotation (polar decomposition) and isotropic scale of a 4x4's linear part."""
-    A = T[:3, :3]
-    u, s, vt = np.linalg.svd(A)
-    R = u @ vt
-    if np.linalg.det(R) < 0:  # reflection: keep a proper rotation, report via det sign
-        u[:, -1] *= -1
-        R = u @ vt
-    return R, float(np.cbrt(abs(np.linalg.det(A))))
 
 
 def _ds_record(result: DoubleSidedResult | None) -> list[float]:
@@ -185,7 +175,7 @@ def process_sample(sample: HandObjectSample, config: BuildConfig,
 
     inside_any = (s.sdf_hand < 0) | (s.sdf_obj < 0)
     radii = np.linalg.norm(s.points, axis=1)
-    R, scale = _rotation_scale(sample.object_transform)
+    R, scale = rotation_and_scale(sample.object_transform)
     centroid_cam = sample.object_vertices.mean(axis=0)
     # gSDF's cocoify_* rest frame inv([R | t]) v: scale kept, the pose's rotation undone
     rest = (sample.object_vertices - sample.object_transform[:3, 3]) @ R
